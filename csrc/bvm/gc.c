@@ -1,0 +1,131 @@
+/*
+ * gc.c -- stop-the-world mark & sweep.
+ *
+ * Triggered by allocation debt (vm->mem_used >= vm->gc_threshold) and run
+ * only at safe points of the interpreter (bvmG_check) or by bvm_gc(), never
+ * inside an allocation.  Roots: the value stack up to vm->top (it holds
+ * every frame's slots and operands), the globals table, host refs, the
+ * module string values, the native names, and the extensions' mark
+ * callbacks.  Strings are swept through the intern set; permanent strings
+ * are never freed.
+ */
+#include "bvm_int.h"
+
+#define GC_MIN_DEBT ((size_t)32 * 1024)
+
+static void markobj(bvm_vm *vm, bvm_gcobj *o) {
+  if (o->flags & BVMO_MARK) return;
+  o->flags |= BVMO_MARK;
+  if (o->tt == BVMV_TTABLE) {
+    ((bvm_table *)o)->gclist = vm->gray;
+    vm->gray = o;
+  } else if (o->tt == BVMV_TCLOSURE) {
+    ((bvm_closure *)o)->gclist = vm->gray;
+    vm->gray = o;
+  }
+}
+
+void bvmG_markvalue(bvm_vm *vm, bvm_value v) {
+  if (bvmV_isheap(v)) markobj(vm, (bvm_gcobj *)bvmV_ptr(v));
+}
+
+void bvm_mark(bvm_vm *vm, bvm_value v) { bvmG_markvalue(vm, v); }
+
+static void propagate(bvm_vm *vm) {
+  while (vm->gray != NULL) {
+    bvm_gcobj *o = vm->gray;
+    if (o->tt == BVMV_TTABLE) {
+      bvm_table *t = (bvm_table *)o;
+      uint32_t j;
+      vm->gray = t->gclist;
+      for (j = 0; j < t->nused; j++) {
+        bvm_tnode *n = &t->node[j];
+        if (n->key != BVMV_ABSENT) {
+          bvmG_markvalue(vm, n->key);
+          bvmG_markvalue(vm, n->val);
+        }
+      }
+    } else {
+      bvm_closure *c = (bvm_closure *)o;
+      uint16_t j;
+      vm->gray = c->gclist;
+      bvmG_markvalue(vm, c->self);
+      for (j = 0; j < c->nenv; j++) bvmG_markvalue(vm, c->env[j]);
+    }
+  }
+}
+
+static void freeobj(bvm_vm *vm, bvm_gcobj *o) {
+  switch (o->tt) {
+    case BVMV_TTABLE:
+      bvmH_free(vm, (bvm_table *)o);
+      break;
+    case BVMV_TCLOSURE:
+      bvmA_free(vm, o, bvmF_size(((bvm_closure *)o)->nenv));
+      break;
+    default:
+      bvmA_free(vm, o, sizeof(bvm_udata));
+      break;
+  }
+}
+
+static void set_threshold(bvm_vm *vm) {
+  size_t live = vm->mem_used;
+  size_t debt = live > GC_MIN_DEBT ? live : GC_MIN_DEBT;
+  vm->gc_threshold = live + debt;
+  if (vm->mem_limit != 0) {
+    size_t room = vm->mem_limit > live ? (vm->mem_limit - live) / 2 : 0;
+    if (room < debt) vm->gc_threshold = live + room;
+  }
+}
+
+void bvmG_collect(bvm_vm *vm) {
+  uint32_t i;
+  bvm_gcobj **pp;
+  if (vm->in_gc) return;
+  vm->in_gc = 1;
+  vm->gray = NULL;
+  /* roots */
+  for (i = 0; i < vm->top; i++) bvmG_markvalue(vm, vm->stack[i]);
+  if (vm->globals != NULL) markobj(vm, &vm->globals->hdr);
+  for (i = 0; i < vm->nrefs; i++) bvmG_markvalue(vm, vm->refs[i]);
+  if (vm->kstr != NULL && vm->mod != NULL) {
+    for (i = 0; i < vm->mod->nstrings; i++) bvmG_markvalue(vm, vm->kstr[i]);
+  }
+  for (i = 0; i < vm->nnatives; i++) vm->natives[i].name->hdr.flags |= BVMO_MARK;
+  for (i = 0; i < BVM_EXT__COUNT; i++) {
+    if (vm->ext_state[i] != NULL && vm->ext_ops[i].mark != NULL) {
+      vm->ext_ops[i].mark(vm, vm->ext_state[i]);
+      propagate(vm);
+    }
+  }
+  propagate(vm);
+  /* sweep */
+  pp = &vm->allgc;
+  while (*pp != NULL) {
+    bvm_gcobj *o = *pp;
+    if (o->flags & BVMO_MARK) {
+      o->flags &= (uint8_t)~BVMO_MARK;
+      pp = &o->gcnext;
+    } else {
+      *pp = o->gcnext;
+      freeobj(vm, o);
+    }
+  }
+  bvmS_sweep(vm);
+  set_threshold(vm);
+  vm->in_gc = 0;
+}
+
+void bvmG_freeall(bvm_vm *vm) {
+  bvm_gcobj *o = vm->allgc;
+  while (o != NULL) {
+    bvm_gcobj *nx = o->gcnext;
+    freeobj(vm, o);
+    o = nx;
+  }
+  vm->allgc = NULL;
+  bvmS_freeall(vm);
+}
+
+void bvm_gc(bvm_vm *vm) { bvmG_collect(vm); }

@@ -1,0 +1,104 @@
+/*
+ * object.h -- heap objects of the Buzz VM (internal): strings, tables,
+ * closures, userdata.  Every object starts with a bvm_gcobj header.
+ */
+#ifndef BVM_OBJECT_H
+#define BVM_OBJECT_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "value.h"
+
+/* Object flags */
+#define BVMO_MARK 1u  /* reached in the current collection */
+#define BVMO_PERM 2u  /* strings: permanent (module / runtime / host names) */
+
+typedef struct bvm_gcobj {
+  struct bvm_gcobj *gcnext; /* all objects except strings (those live in the intern set) */
+  uint8_t tt;               /* BVMV_T* tag of the object */
+  uint8_t flags;
+  uint16_t pad16;
+  uint32_t pad32;
+} bvm_gcobj;
+
+/* ---------------------------------------------------------- strings */
+typedef struct bvm_str {
+  bvm_gcobj hdr;
+  struct bvm_str *hnext; /* intern-set chain */
+  uint32_t id;              /* registration order identifier (5.8) */
+  uint32_t hash;            /* hash of the bytes */
+  uint32_t len;
+  char data[];              /* len bytes + NUL */
+} bvm_str;
+
+#define bvmS_val(s) bvmV_mkptr((s), BVMV_TSTRING)
+#define bvmS_of(v) ((bvm_str *)bvmV_ptr(v))
+
+/* ----------------------------------------------------------- tables */
+/* An entry.  Free entries have key == BVMV_ABSENT.  Each live entry is in
+ * one hash chain (hnext) and in the insertion-order list of its iteration
+ * bucket (onext/oprev, reference 3.7). */
+typedef struct bvm_tnode {
+  bvm_value key;
+  bvm_value val;
+  int32_t hnext; /* next entry of the hash chain / of the free list; -1 ends */
+  int32_t onext; /* next entry of the same iteration bucket; -1 ends */
+  int32_t oprev;
+  uint32_t bucket; /* iteration bucket 0..9 */
+} bvm_tnode;
+
+#define BVMH_NBUCKETS 10
+
+typedef struct bvm_table {
+  bvm_gcobj hdr;
+  bvm_gcobj *gclist;    /* gray list */
+  bvm_tnode *node;      /* ncap entries */
+  int32_t *hidx;        /* hmask+1 chain heads, -1 empty */
+  uint32_t count;       /* live entries */
+  uint32_t ncap;        /* allocated entries (power of 2 or 0) */
+  uint32_t nused;       /* entries handed out from the top (high-water mark) */
+  uint32_t hmask;
+  int32_t freelist;     /* chain of free entries through hnext */
+  int32_t nannode;      /* the entry whose key is NaN, -1 if none */
+  uint32_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
+  int32_t bhead[BVMH_NBUCKETS];
+  int32_t btail[BVMH_NBUCKETS];
+} bvm_table;
+
+#define bvmH_val(t) bvmV_mkptr((t), BVMV_TTABLE)
+#define bvmH_of(v) ((bvm_table *)bvmV_ptr(v))
+
+/* --------------------------------------------------------- closures */
+typedef struct bvm_closure {
+  bvm_gcobj hdr;
+  bvm_gcobj *gclist;
+  bvm_value self;  /* slot 0 of a call */
+  uint32_t idx;    /* script: function index; native: native-list index */
+  uint32_t addr;   /* script: first code word; native: native-list index */
+  uint16_t nenv;   /* captured slots 1..nenv (script: ncaptured - 1) */
+  uint8_t native;  /* 1 for native closures */
+  uint8_t pad;
+  bvm_value env[]; /* captured values of slots 1..nenv */
+} bvm_closure;
+
+#define bvmF_val(c) bvmV_mkptr((c), BVMV_TCLOSURE)
+#define bvmF_of(v) ((bvm_closure *)bvmV_ptr(v))
+
+/* One entry of the per-VM native list (deduplicated by (fn, ud), B37). */
+typedef struct bvm_native_entry {
+  bvm_native_fn fn;
+  void *ud;
+  bvm_str *name; /* permanent */
+} bvm_native_entry;
+
+/* --------------------------------------------------------- userdata */
+typedef struct bvm_udata {
+  bvm_gcobj hdr;
+  void *p;
+} bvm_udata;
+
+#define bvmU_val(u) bvmV_mkptr((u), BVMV_TUSERDATA)
+#define bvmU_of(v) ((bvm_udata *)bvmV_ptr(v))
+
+#endif /* BVM_OBJECT_H */

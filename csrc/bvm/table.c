@@ -1,0 +1,383 @@
+/*
+ * table.c -- Buzz tables: O(1) lookup with a chained hash index, plus the
+ * reference's iteration order (3.7): ten buckets (key mod 10 by the rules
+ * below), insertion order inside a bucket, kept as ten intrusive doubly
+ * linked lists threaded through the entries.
+ *
+ * Key rules:
+ *  - int and float keys with the same numeric value are one entry (an
+ *    integral float in int32 range hashes like the int); overwriting
+ *    replaces the key object and moves the entry to the end of the bucket
+ *    of the new key (the bucket rules differ for negative multiples of 10:
+ *    -10 is in bucket 0, -10.0 in bucket 6; the reference would even keep
+ *    them as two entries, we keep int/float unification);
+ *  - string keys and number keys are always distinct (B31 fixed);
+ *  - a NaN key is looked up as the first numeric key of bucket 0 (where the
+ *    reference's cmp finds it); when there is none it becomes its own entry,
+ *    which any later number of bucket 0 that is not otherwise present also
+ *    finds (NaN equals every number);
+ *  - int/float equality for keys is exact (a float equals an int key only
+ *    when it is integral with that value).
+ */
+#include <math.h>
+#include <string.h>
+
+#include "bvm_int.h"
+
+uint32_t bvmH_bucket(bvm_value k) {
+  switch (bvmV_tag(k)) {
+    case BVMV_TINT:
+      return ((uint32_t)(bvmV_toint(k) % 10)) % 10u;
+    case BVMV_TFLOAT: {
+      float f = bvmV_tofloat(k);
+      int64_t i;
+      if (isnan(f) || !(f > -9.2233715e18f && f < 9.2233715e18f)) return 0;
+      i = (int64_t)f;
+      return ((uint32_t)(uint64_t)i) % 10u;
+    }
+    case BVMV_TSTRING:
+      return bvmS_of(k)->id % 10u;
+    default:
+      return 0;
+  }
+}
+
+
+static inline uint32_t keyhash(bvm_value k) {
+  if (bvmV_isint(k)) return bvmH_mixint((uint32_t)bvmV_toint(k));
+  if (bvmV_isstring(k)) return bvmS_of(k)->hash;
+  {
+    float f = bvmV_tofloat(k);
+    if (f >= -2147483648.0f && f < 2147483648.0f) {
+      int32_t i = (int32_t)f;
+      if ((float)i == f) return bvmH_mixint((uint32_t)i);
+    }
+    {
+      uint32_t u = (uint32_t)(k >> 32);
+      u ^= u >> 16;
+      u *= 0x85EBCA6Bu;
+      u ^= u >> 13;
+      return u;
+    }
+  }
+}
+
+/* Exact key equality (see the header comment). */
+static inline int keyeq(bvm_value s, bvm_value k) {
+  unsigned ts, tk;
+  if (s == k) return 1;
+  ts = bvmV_tag(s);
+  tk = bvmV_tag(k);
+  if (ts == BVMV_TFLOAT) {
+    float f = bvmV_tofloat(s);
+    if (tk == BVMV_TFLOAT) return f == bvmV_tofloat(k);
+    if (tk == BVMV_TINT) {
+      int32_t i = bvmV_toint(k);
+      return f >= -2147483648.0f && f < 2147483648.0f && (int32_t)f == i && (float)(int32_t)f == f;
+    }
+    return 0;
+  }
+  if (tk == BVMV_TFLOAT && ts == BVMV_TINT) {
+    float f = bvmV_tofloat(k);
+    int32_t i = bvmV_toint(s);
+    return f >= -2147483648.0f && f < 2147483648.0f && (int32_t)f == i && (float)(int32_t)f == f;
+  }
+  return 0;
+}
+
+static inline int isnankey(bvm_value k) { return bvmV_isfloat(k) && isnan(bvmV_tofloat(k)); }
+
+bvm_table *bvmH_new(bvm_vm *vm) {
+  bvm_table *t = (bvm_table *)bvmA_newobj(vm, BVMV_TTABLE, sizeof(bvm_table));
+  int b;
+  if (t == NULL) return NULL;
+  t->gclist = NULL;
+  t->node = NULL;
+  t->hidx = NULL;
+  t->count = 0;
+  t->ncap = 0;
+  t->nused = 0;
+  t->hmask = 0;
+  t->freelist = -1;
+  t->nannode = -1;
+  t->hasfloat = 0;
+  for (b = 0; b < BVMH_NBUCKETS; b++) {
+    t->bhead[b] = -1;
+    t->btail[b] = -1;
+  }
+  return t;
+}
+
+size_t bvmH_memsize(const bvm_table *t) {
+  return sizeof(bvm_table) + (size_t)t->ncap * sizeof(bvm_tnode) +
+         (t->ncap ? (size_t)(t->hmask + 1) * sizeof(int32_t) : 0);
+}
+
+void bvmH_free(bvm_vm *vm, bvm_table *t) {
+  if (t->ncap != 0) {
+    bvmA_free(vm, t->node, (size_t)t->ncap * sizeof(bvm_tnode));
+    bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
+  }
+  bvmA_free(vm, t, sizeof(bvm_table));
+}
+
+int bvmH_checkkey(bvm_vm *vm, bvm_value k) {
+  unsigned tg = bvmV_tag(k);
+  if (tg == BVMV_TINT || tg == BVMV_TFLOAT || tg == BVMV_TSTRING) return 1;
+  bvmE_raise(vm, BVM_ERR_TYPE, "a %s value can't be used as table key",
+             bvm_type_name(bvmV_type(k)));
+  return 0;
+}
+
+static int32_t nanfind(const bvm_table *t) {
+  int32_t i;
+  for (i = t->bhead[0]; i >= 0; i = t->node[i].onext) {
+    if (bvmV_isnum(t->node[i].key)) return i;
+  }
+  return -1;
+}
+
+int32_t bvmH_find_slow(const bvm_table *t, bvm_value k) {
+  int32_t i;
+  if (t->count == 0) return -1;
+  if (BVM_UNLIKELY(bvmV_isfloat(k)) && isnan(bvmV_tofloat(k))) return nanfind(t);
+  i = t->hidx[keyhash(k) & t->hmask];
+  while (i >= 0) {
+    if (keyeq(t->node[i].key, k)) return i;
+    i = t->node[i].hnext;
+  }
+  if (BVM_UNLIKELY(t->nannode >= 0) && bvmV_isnum(k) && bvmH_bucket(k) == 0) return t->nannode;
+  return -1;
+}
+
+static void chain_insert(bvm_table *t, int32_t i) {
+  uint32_t h = keyhash(t->node[i].key) & t->hmask;
+  t->node[i].hnext = t->hidx[h];
+  t->hidx[h] = i;
+}
+
+static void chain_remove(bvm_table *t, int32_t i) {
+  uint32_t h = keyhash(t->node[i].key) & t->hmask;
+  int32_t *pp = &t->hidx[h];
+  while (*pp >= 0) {
+    if (*pp == i) {
+      *pp = t->node[i].hnext;
+      return;
+    }
+    pp = &t->node[*pp].hnext;
+  }
+}
+
+static void order_unlink(bvm_table *t, int32_t i) {
+  bvm_tnode *n = &t->node[i];
+  if (n->oprev >= 0)
+    t->node[n->oprev].onext = n->onext;
+  else
+    t->bhead[n->bucket] = n->onext;
+  if (n->onext >= 0)
+    t->node[n->onext].oprev = n->oprev;
+  else
+    t->btail[n->bucket] = n->oprev;
+}
+
+static void order_append(bvm_table *t, int32_t i) {
+  bvm_tnode *n = &t->node[i];
+  uint32_t b = n->bucket;
+  n->onext = -1;
+  n->oprev = t->btail[b];
+  if (t->btail[b] >= 0)
+    t->node[t->btail[b]].onext = i;
+  else
+    t->bhead[b] = i;
+  t->btail[b] = i;
+}
+
+void bvmH_touch(bvm_table *t, int32_t i) {
+  if (t->btail[t->node[i].bucket] == i) return;
+  order_unlink(t, i);
+  order_append(t, i);
+}
+
+void bvmH_delnode(bvm_table *t, int32_t i) {
+  bvm_tnode *n = &t->node[i];
+  if (i == t->nannode)
+    t->nannode = -1;
+  else
+    chain_remove(t, i);
+  order_unlink(t, i);
+  n->key = BVMV_ABSENT;
+  n->val = BVMV_NIL;
+  n->hnext = t->freelist;
+  t->freelist = i;
+  t->count--;
+}
+
+static int grow(bvm_vm *vm, bvm_table *t) {
+  uint32_t ncap = t->ncap == 0 ? 4 : t->ncap * 2;
+  bvm_tnode *nn;
+  int32_t *nh;
+  uint32_t j;
+  if (ncap > 0x40000000u) return bvmE_raise(vm, BVM_ERR_MEMORY, "table too large");
+  nh = (int32_t *)bvmA_new(vm, (size_t)ncap * sizeof(int32_t));
+  if (nh == NULL) return BVM_ERR_MEMORY;
+  nn = (bvm_tnode *)bvmA_realloc(vm, t->node, (size_t)t->ncap * sizeof(bvm_tnode),
+                                 (size_t)ncap * sizeof(bvm_tnode));
+  if (nn == NULL) {
+    bvmA_free(vm, nh, (size_t)ncap * sizeof(int32_t));
+    return BVM_ERR_MEMORY;
+  }
+  if (t->ncap != 0) bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
+  t->node = nn;
+  t->hidx = nh;
+  t->ncap = ncap;
+  t->hmask = ncap - 1;
+  for (j = 0; j < ncap; j++) nh[j] = -1;
+  for (j = 0; j < t->nused; j++) {
+    if (nn[j].key != BVMV_ABSENT && (int32_t)j != t->nannode) chain_insert(t, (int32_t)j);
+  }
+  return BVM_OK;
+}
+
+int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *idx) {
+  int32_t i = bvmH_find(t, k);
+  bvm_tnode *n;
+  if (v == BVMV_NIL || v == BVMV_ABSENT) {
+    if (i >= 0) bvmH_delnode(t, i);
+    if (idx) *idx = -1;
+    return BVM_OK;
+  }
+  if (i >= 0) {
+    n = &t->node[i];
+    if (i == t->nannode) {
+      if (!isnankey(k)) {
+        /* a number replaces the NaN key: the entry becomes an ordinary one */
+        t->nannode = -1;
+        n->key = k;
+        chain_insert(t, i);
+      }
+    } else if (!isnankey(k) && n->key != k) {
+      /* the new key object replaces the old one (3.7) */
+      uint32_t nb = bvmH_bucket(k);
+      n->key = k;
+      if (bvmV_isfloat(k)) t->hasfloat = 1;
+      if (nb != n->bucket) { /* e.g. -10 (bucket 0) replacing -10.0 (bucket 6) */
+        order_unlink(t, i);
+        n->bucket = nb;
+        order_append(t, i);
+      }
+    }
+    n->val = v;
+    bvmH_touch(t, i);
+    if (idx) *idx = i;
+    return BVM_OK;
+  }
+  if (t->freelist >= 0) {
+    i = t->freelist;
+    t->freelist = t->node[i].hnext;
+  } else {
+    if (t->nused == t->ncap) {
+      int rc = grow(vm, t);
+      if (rc != BVM_OK) return rc;
+    }
+    i = (int32_t)t->nused++;
+  }
+  n = &t->node[i];
+  n->key = k;
+  n->val = v;
+  n->bucket = bvmH_bucket(k);
+  if (bvmV_isfloat(k)) t->hasfloat = 1;
+  if (isnankey(k)) {
+    t->nannode = i;
+    n->hnext = -1;
+  } else {
+    chain_insert(t, i);
+  }
+  order_append(t, i);
+  t->count++;
+  if (idx) *idx = i;
+  return BVM_OK;
+}
+
+int bvmH_set(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v) {
+  return bvmH_set_idx(vm, t, k, v, NULL);
+}
+
+int32_t bvmH_first(const bvm_table *t) {
+  int b;
+  if (t->count == 0) return -1;
+  for (b = 0; b < BVMH_NBUCKETS; b++)
+    if (t->bhead[b] >= 0) return t->bhead[b];
+  return -1;
+}
+
+int32_t bvmH_next(const bvm_table *t, int32_t i) {
+  uint32_t b;
+  if (t->node[i].onext >= 0) return t->node[i].onext;
+  for (b = t->node[i].bucket + 1; b < BVMH_NBUCKETS; b++)
+    if (t->bhead[b] >= 0) return t->bhead[b];
+  return -1;
+}
+
+/* ------------------------------------------------------------ public */
+bvm_value bvm_table_new(bvm_vm *vm) {
+  bvm_table *t = bvmH_new(vm);
+  return t == NULL ? BVMV_NIL : bvmH_val(t);
+}
+
+static int put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v, int bind) {
+  if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);
+  if (!bvmH_checkkey(vm, k)) return BVM_ERR_TYPE;
+  if (bind && bvmV_isclosure(v)) {
+    int rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
+    if (rc != BVM_OK) return rc;
+  }
+  return bvmH_set(vm, bvmH_of(t), k, v);
+}
+
+int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v) {
+  return put(vm, t, k, v, 1);
+}
+
+int bvm_table_put_raw(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v) {
+  return put(vm, t, k, v, 0);
+}
+
+int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out) {
+  if (out) *out = BVMV_NIL;
+  if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);
+  if (!bvmH_checkkey(vm, k)) return BVM_ERR_TYPE;
+  if (out) *out = bvmH_get(bvmH_of(t), k);
+  return BVM_OK;
+}
+
+int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v) {
+  bvm_str *s;
+  if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);
+  s = bvmS_intern(vm, field, strlen(field), 1);
+  if (s == NULL) return vm->err_code ? (int)vm->err_code : BVM_ERR_MEMORY;
+  return put(vm, t, bvmS_val(s), v, 1);
+}
+
+bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field) {
+  bvm_str *s;
+  if (!bvmV_istable(t)) return BVMV_NIL;
+  s = bvmS_find(vm, field, strlen(field));
+  if (s == NULL) return BVMV_NIL;
+  return bvmH_get(bvmH_of(t), bvmS_val(s));
+}
+
+uint32_t bvm_table_size(bvm_value t) { return bvmV_istable(t) ? bvmH_of(t)->count : 0; }
+
+uint32_t bvm_table_entries(bvm_value t, bvm_value *keys, bvm_value *vals, uint32_t cap) {
+  const bvm_table *h;
+  int32_t i;
+  uint32_t n = 0;
+  if (!bvmV_istable(t)) return 0;
+  h = bvmH_of(t);
+  for (i = bvmH_first(h); i >= 0 && n < cap; i = bvmH_next(h, i)) {
+    if (keys) keys[n] = h->node[i].key;
+    if (vals) vals[n] = h->node[i].val;
+    n++;
+  }
+  return n;
+}

@@ -1,0 +1,765 @@
+/*
+ * vm.c -- the interpreter loop, calls and comparisons.
+ *
+ * One growable value stack holds every frame: a script frame's slots start
+ * at its base (slot 0 = self, where the callee value was), its operands
+ * follow.  One frame array records (saved pc, base, function).  The loop
+ * keeps pc/sp/base in locals and re-derives them after anything that can
+ * move the stack (script calls growing it, natives calling back).
+ *
+ * The verifier (module.c) guarantees opcodes, argument ranges, jump targets
+ * and stack depths, so the loop only checks value types.
+ *
+ * Instruction counting is exact without a per-instruction counter: straight
+ * code between two control transfers is counted as a segment when the
+ * transfer happens (jumps, calls, returns).  The budget and the collector
+ * are checked at backward jumps, calls and allocating instructions.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "bvm_int.h"
+
+/* ------------------------------------------------------- comparison */
+
+static int sgn(int r) { return r < 0 ? -1 : (r > 0); }
+
+static int cmp_bytes(const char *a, size_t la, const char *b, size_t lb) {
+  size_t n = la < lb ? la : lb;
+  int r = memcmp(a, b, n);
+  if (r != 0) return sgn(r);
+  return la == lb ? 0 : (la < lb ? -1 : 1);
+}
+
+/* string vs number: compared with the number's text (%d / %f) */
+static int cmp_str_num(bvm_value s, bvm_value n) {
+  char buf[80];
+  int len;
+  if (bvmV_isint(n))
+    len = snprintf(buf, sizeof buf, "%d", (int)bvmV_toint(n));
+  else
+    len = snprintf(buf, sizeof buf, "%f", (double)bvmV_tofloat(n));
+  if (len < 0) len = 0;
+  if ((size_t)len >= sizeof buf) len = (int)sizeof buf - 1;
+  return cmp_bytes(bvmS_of(s)->data, bvmS_of(s)->len, buf, (size_t)len);
+}
+
+static int closure_eq(const bvm_closure *a, const bvm_closure *b) {
+  if (a == b) return 1;
+  if (a->native != b->native || a->idx != b->idx || a->self != b->self || a->nenv != b->nenv)
+    return 0;
+  return a->nenv == 0 || memcmp(a->env, b->env, (size_t)a->nenv * sizeof(bvm_value)) == 0;
+}
+
+/*
+ * cmp of reference 3.5.  B5 (the reference aborts) is fixed as follows:
+ * two closures are equal when they are the same object or have the same
+ * code, the same self and the same captured values; userdata compare by
+ * their pointer (ordered by address, as in the reference); any other pair
+ * among closure-closure, closure-number/string/userdata and
+ * userdata-number/string is unequal and unordered (BVMV_UNORDERED): ==
+ * gives 0, != gives 1, and < <= > >= give 0.
+ */
+int bvmV_compare(bvm_value a, bvm_value b) {
+  unsigned ta = bvmV_tag(a), tb = bvmV_tag(b);
+  if (ta == BVMV_TABSENT) ta = BVMV_TNIL;
+  if (tb == BVMV_TABSENT) tb = BVMV_TNIL;
+  if (ta == BVMV_TNIL) return tb == BVMV_TNIL ? 0 : -1;
+  if (tb == BVMV_TNIL) return 1;
+  if (bvmV_isnum(a) && bvmV_isnum(b)) {
+    float x, y;
+    if (ta == BVMV_TINT && tb == BVMV_TINT) {
+      int32_t i = bvmV_toint(a), j = bvmV_toint(b);
+      return i < j ? -1 : (i > j);
+    }
+    x = bvmV_numf(a);
+    y = bvmV_numf(b);
+    if (x < y) return -1;
+    if (x > y) return 1;
+    return 0; /* equal or NaN: "neither smaller nor greater" */
+  }
+  if (ta == BVMV_TSTRING) {
+    if (tb == BVMV_TSTRING) return bvmS_cmp(bvmS_of(a), bvmS_of(b));
+    if (bvmV_isnum(b)) return cmp_str_num(a, b);
+  }
+  if (tb == BVMV_TSTRING && bvmV_isnum(a)) return -cmp_str_num(b, a);
+  if (ta == BVMV_TTABLE) {
+    if (tb == BVMV_TTABLE) return a == b ? 0 : (a < b ? -1 : 1);
+    return 1;
+  }
+  if (tb == BVMV_TTABLE) return -1;
+  if (ta == BVMV_TUSERDATA && tb == BVMV_TUSERDATA) {
+    uintptr_t p = (uintptr_t)bvmU_of(a)->p, q = (uintptr_t)bvmU_of(b)->p;
+    return p == q ? 0 : (p < q ? -1 : 1);
+  }
+  if (ta == BVMV_TCLOSURE && tb == BVMV_TCLOSURE && closure_eq(bvmF_of(a), bvmF_of(b))) return 0;
+  return BVMV_UNORDERED;
+}
+
+int bvm_compare(bvm_vm *vm, bvm_value a, bvm_value b) {
+  int r = bvmV_compare(a, b);
+  (void)vm;
+  if (r != BVMV_UNORDERED) return r;
+  if (bvmV_isheap(a) && bvmV_isheap(b)) return (a & ~(bvm_value)7) < (b & ~(bvm_value)7) ? -1 : 1;
+  return bvmV_tag(a) < bvmV_tag(b) ? -1 : 1;
+}
+
+int bvm_equal(bvm_vm *vm, bvm_value a, bvm_value b) {
+  (void)vm;
+  return bvmV_compare(a, b) == 0;
+}
+
+/* ------------------------------------------------------ stack/frames */
+
+static int grow_stack(bvm_vm *vm, uint64_t need) {
+  uint64_t nsize = vm->stack_size ? (uint64_t)vm->stack_size * 2 : 256;
+  bvm_value *ns;
+  while (nsize < need) nsize *= 2;
+  if (nsize > 0x10000000u) return bvmE_raise(vm, BVM_ERR_STACK, "value stack overflow");
+  ns = (bvm_value *)bvmA_realloc(vm, vm->stack, sizeof(bvm_value) * vm->stack_size,
+                                 sizeof(bvm_value) * (size_t)nsize);
+  if (ns == NULL) return BVM_ERR_MEMORY;
+  vm->stack = ns;
+  vm->stack_size = (uint32_t)nsize;
+  return BVM_OK;
+}
+
+int bvmV_reserve(bvm_vm *vm, uint32_t n) {
+  uint64_t need = (uint64_t)vm->top + n;
+  if (need <= vm->stack_size) return BVM_OK;
+  return grow_stack(vm, need);
+}
+
+static int grow_frames(bvm_vm *vm) {
+  uint32_t nc = vm->capframes ? vm->capframes * 2 : 16;
+  bvm_frame *nf = (bvm_frame *)bvmA_realloc(vm, vm->frames, sizeof(bvm_frame) * vm->capframes,
+                                            sizeof(bvm_frame) * nc);
+  if (nf == NULL) return BVM_ERR_MEMORY;
+  vm->frames = nf;
+  vm->capframes = nc;
+  return BVM_OK;
+}
+
+int64_t bvmV_pushroots(bvm_vm *vm, const bvm_value *vals, uint32_t n) {
+  int64_t idx;
+  uint32_t i;
+  if (bvmV_reserve(vm, n) != BVM_OK) return -1;
+  idx = vm->top;
+  for (i = 0; i < n; i++) vm->stack[vm->top + i] = vals ? vals[i] : BVMV_NIL;
+  vm->top += n;
+  return idx;
+}
+
+void bvmV_poproots(bvm_vm *vm, int64_t idx) {
+  if (idx >= 0 && (uint64_t)idx <= vm->top) vm->top = (uint32_t)idx;
+}
+
+/* Call a native closure: callee at stack[fidx], argc args above it. */
+static int call_native(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, int argc) {
+  bvm_native_entry *ne = &vm->natives[cl->idx];
+  bvm_value small[16], *argv = small, ret = BVMV_NIL;
+  size_t big = 0;
+  int rc;
+  small[0] = BVMV_NIL;
+  if (argc > 16) {
+    big = sizeof(bvm_value) * (size_t)argc;
+    argv = (bvm_value *)bvmA_new(vm, big);
+    if (argv == NULL) return BVM_ERR_MEMORY;
+  }
+  if (argc > 0) memcpy(argv, vm->stack + fidx + 1, sizeof(bvm_value) * (size_t)argc);
+  vm->top = fidx + 1 + (uint32_t)argc;
+  vm->depth++;
+  rc = ne->fn(vm, ne->ud, cl->self, argc, argv, &ret);
+  vm->depth--;
+  if (big) bvmA_free(vm, argv, big);
+  if (rc != BVM_OK || vm->err_code != BVM_OK) {
+    if (vm->err_code == BVM_OK)
+      bvmE_raise(vm, BVM_ERR_HOST, "native function '%s' failed (code %d)", ne->name->data, rc);
+    vm->top = fidx;
+    return (int)vm->err_code;
+  }
+  if (ret == BVMV_ABSENT) ret = BVMV_NIL;
+  vm->stack[fidx] = ret;
+  vm->top = fidx + 1;
+  return BVM_OK;
+}
+
+/* Lay out a script frame for closure cl at stack[fidx] with argc args;
+ * pushes the frame (its pc = function start). */
+static int push_frame(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, uint32_t argc) {
+  const bvm_funcdesc *fd = &vm->mod->funcs[cl->idx];
+  uint64_t need = (uint64_t)fidx + fd->nslots + fd->maxstack + 1;
+  uint32_t nc = fd->ncaptured, np = fd->nparams, passed = argc < np ? argc : np, i;
+  bvm_value *f;
+  bvm_frame *fr;
+  if (need > vm->stack_size && grow_stack(vm, need) != BVM_OK) return BVM_ERR_MEMORY;
+  if (vm->nframes == vm->capframes && grow_frames(vm) != BVM_OK) return BVM_ERR_MEMORY;
+  f = vm->stack + fidx;
+  f[0] = cl->self;
+  if (nc > 1) {
+    for (i = passed; i-- > 0;) f[nc + i] = f[1 + i]; /* args up, past the captured slots */
+    for (i = 1; i < nc; i++) f[i] = cl->env[i - 1];
+  }
+  for (i = passed; i < np; i++) f[nc + i] = BVMV_ABSENT;
+  for (i = nc + np; i < fd->nslots; i++) f[i] = BVMV_NIL;
+  fr = &vm->frames[vm->nframes++];
+  fr->pc = vm->code + fd->start;
+  fr->base = fidx;
+  fr->func = cl->idx;
+  vm->depth++;
+  vm->top = fidx + fd->nslots;
+  return BVM_OK;
+}
+
+int bvmV_call(bvm_vm *vm, uint32_t fidx, int argc) {
+  bvm_value fv = vm->stack[fidx];
+  const bvm_closure *cl;
+  uint32_t nframes = vm->nframes, depth = vm->depth;
+  int rc;
+  if (!bvmV_isclosure(fv)) {
+    vm->top = fidx;
+    return bvmE_type(vm, "closure", fv);
+  }
+  cl = bvmF_of(fv);
+  if (vm->depth >= vm->max_depth) {
+    vm->top = fidx;
+    return bvmE_raise(vm, BVM_ERR_STACK, "call depth exceeded");
+  }
+  if (cl->native) return call_native(vm, cl, fidx, argc);
+  rc = push_frame(vm, cl, fidx, (uint32_t)argc);
+  if (rc == BVM_OK) rc = bvmV_run(vm, nframes);
+  if (rc != BVM_OK) {
+    vm->nframes = nframes;
+    vm->depth = depth;
+    vm->top = fidx;
+  }
+  return rc;
+}
+
+/* ------------------------------------------------------------- loop */
+
+#define BVM_INT_MIN (-2147483647 - 1)
+
+#if defined(__GNUC__) && !defined(BVM_NO_COMPUTED_GOTO)
+#define BVM_USE_CGOTO 1
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpedantic"
+#endif
+
+int bvmV_run(bvm_vm *vm, uint32_t stop) {
+  const bvm_module *m = vm->mod;
+  const uint32_t *code = vm->code;
+  const bvm_value *kstr = vm->kstr;
+  const bvm_value *consts = m->consts;
+  bvm_frame *fr = &vm->frames[vm->nframes - 1];
+  const uint32_t *pc = fr->pc;
+  const uint32_t *seg = pc;
+  bvm_value *base = vm->stack + fr->base;
+  bvm_value *sp = vm->stack + vm->top;
+  uint32_t w;
+  int rc = BVM_OK;
+
+#define SAVE() (vm->top = (uint32_t)(sp - vm->stack), fr->pc = pc)
+#define COUNT() (vm->icount += (uint64_t)(pc - seg))
+#ifdef BVM_GC_STRESS /* collect at every safe point (testing) */
+#define GC_DUE() 1
+#else
+#define GC_DUE() BVM_UNLIKELY(vm->mem_used >= vm->gc_threshold)
+#endif
+#define GCCHECK()                                        \
+  do {                                                   \
+    if (GC_DUE()) {                                      \
+      SAVE();                                            \
+      bvmG_collect(vm);                                  \
+    }                                                    \
+  } while (0)
+#define RAISE(...)                    \
+  do {                                \
+    rc = bvmE_raise(vm, __VA_ARGS__); \
+    goto error;                       \
+  } while (0)
+#define ARG() (w >> 8)
+/* taken jump to word index A (counts the segment; budget and GC at back jumps) */
+#define DO_JUMP(A)                                                            \
+  do {                                                                        \
+    const uint32_t *t_ = code + (A);                                          \
+    COUNT();                                                                  \
+    seg = t_;                                                                 \
+    if (t_ < pc) {                                                            \
+      if (BVM_UNLIKELY(vm->icount >= vm->ilimit)) RAISE(BVM_ERR_BUDGET, "%s", ""); \
+      GCCHECK();                                                              \
+    }                                                                         \
+    pc = t_;                                                                  \
+  } while (0)
+
+#ifdef BVM_USE_CGOTO
+  static const void *const labels[BVM_OP__COUNT] = {
+#define BVM_OP_LABEL(name, arg, pop, push) &&L_##name,
+      BVM_OPCODES(BVM_OP_LABEL)
+#undef BVM_OP_LABEL
+  };
+#define CASE(name) L_##name:
+#define NEXT              \
+  do {                    \
+    w = *pc++;            \
+    goto *labels[w & 0xFFu]; \
+  } while (0)
+  NEXT;
+#else
+#define CASE(name) case BVM_OP_##name:
+#define NEXT goto dispatch
+dispatch:
+  w = *pc++;
+  switch ((bvm_opcode)(w & 0xFFu)) {
+#endif
+
+  CASE(NOP) { NEXT; }
+  CASE(DONE) {
+    COUNT();
+    vm->nframes--;
+    vm->depth--;
+    vm->top = fr->base;
+    vm->state = BVM_STATE_DONE;
+    return BVM_OK;
+  }
+  CASE(PUSHNIL) {
+    *sp++ = BVMV_NIL;
+    NEXT;
+  }
+  CASE(PUSHI) {
+    *sp++ = bvmV_mkint((int32_t)w >> 8);
+    NEXT;
+  }
+  CASE(PUSHK) {
+    *sp++ = consts[ARG()];
+    NEXT;
+  }
+  CASE(PUSHS) {
+    *sp++ = kstr[ARG()];
+    NEXT;
+  }
+  CASE(POP) {
+    sp--;
+    NEXT;
+  }
+  CASE(DUP) {
+    sp[0] = sp[-1];
+    sp++;
+    NEXT;
+  }
+
+#define ARITH(INTCODE, FEXPR)                                   \
+  {                                                             \
+    bvm_value a = sp[-2], b = sp[-1];                           \
+    if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {           \
+      INTCODE;                                                  \
+    } else if (BVM_LIKELY(bvmV_isnum(a) && bvmV_isnum(b))) {    \
+      float x = bvmV_numf(a), y = bvmV_numf(b);                 \
+      sp[-2] = bvmV_mkfloat(FEXPR);                             \
+    } else                                                      \
+      goto err_arith2;                                          \
+    sp--;                                                       \
+    NEXT;                                                       \
+  }
+
+  CASE(ADD) ARITH(sp[-2] = a + b - BVMV_TINT, x + y)
+  CASE(SUB) ARITH(sp[-2] = a - b + BVMV_TINT, x - y)
+  CASE(MUL)
+  ARITH(sp[-2] = bvmV_mkint((int32_t)((uint32_t)bvmV_toint(a) * (uint32_t)bvmV_toint(b))), x * y)
+  CASE(DIV) {
+    bvm_value a = sp[-2], b = sp[-1];
+    if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {
+      int32_t i = bvmV_toint(a), j = bvmV_toint(b);
+      if (BVM_UNLIKELY(j == 0)) goto err_div;
+      sp[-2] = bvmV_mkint((i == BVM_INT_MIN && j == -1) ? BVM_INT_MIN : i / j);
+    } else if (BVM_LIKELY(bvmV_isnum(a) && bvmV_isnum(b))) {
+      sp[-2] = bvmV_mkfloat(bvmV_numf(a) / bvmV_numf(b));
+    } else
+      goto err_arith2;
+    sp--;
+    NEXT;
+  }
+  CASE(MOD) {
+    bvm_value a = sp[-2], b = sp[-1];
+    if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {
+      int32_t i = bvmV_toint(a), j = bvmV_toint(b), r;
+      if (BVM_UNLIKELY(j == 0)) goto err_div;
+      if (j == -1)
+        r = 0;
+      else {
+        r = i % j;
+        if (r < 0) r = (int32_t)((uint32_t)r + (uint32_t)j);
+      }
+      sp[-2] = bvmV_mkint(r);
+    } else if (BVM_LIKELY(bvmV_isnum(a) && bvmV_isnum(b))) {
+      /* float rule for float%float and (B9 fixed) mixed operands */
+      float x = bvmV_numf(a), y = bvmV_numf(b), r = fmodf(x, y);
+      if (r < 0) r += y;
+      sp[-2] = bvmV_mkfloat(r);
+    } else
+      goto err_arith2;
+    sp--;
+    NEXT;
+  }
+  CASE(POW) {
+    bvm_value a = sp[-2], b = sp[-1];
+    if (BVM_LIKELY(bvmV_isnum(a) && bvmV_isnum(b))) {
+      sp[-2] = bvmV_mkfloat(powf(bvmV_numf(a), bvmV_numf(b)));
+    } else
+      goto err_arith2;
+    sp--;
+    NEXT;
+  }
+  CASE(UNM) {
+    bvm_value a = sp[-1];
+    if (bvmV_isint(a))
+      sp[-1] = bvmV_mkint((int32_t)(0u - (uint32_t)bvmV_toint(a)));
+    else if (bvmV_isfloat(a))
+      sp[-1] = bvmV_mkfloat(-bvmV_tofloat(a));
+    else
+      RAISE(BVM_ERR_TYPE, "expected integer or float, got %s", bvm_type_name(bvmV_type(a)));
+    NEXT;
+  }
+  CASE(LAND) {
+    sp[-2] = bvmV_mkint(bvmV_truthy(sp[-2]) && bvmV_truthy(sp[-1]));
+    sp--;
+    NEXT;
+  }
+  CASE(LOR) {
+    sp[-2] = bvmV_mkint(bvmV_truthy(sp[-2]) || bvmV_truthy(sp[-1]));
+    sp--;
+    NEXT;
+  }
+  CASE(LNOT) {
+    sp[-1] = bvmV_mkint(!bvmV_truthy(sp[-1]));
+    NEXT;
+  }
+
+#define BITOP(CODE)                                      \
+  {                                                      \
+    bvm_value a = sp[-2], b = sp[-1];                    \
+    if (BVM_UNLIKELY(!bvmV_isint(a) || !bvmV_isint(b))) \
+      goto err_bit2;                                     \
+    CODE;                                                \
+    sp--;                                                \
+    NEXT;                                                \
+  }
+  CASE(BAND) BITOP(sp[-2] = a & b)
+  CASE(BOR) BITOP(sp[-2] = a | b)
+  CASE(BNOT) {
+    bvm_value a = sp[-1];
+    if (BVM_UNLIKELY(!bvmV_isint(a)))
+      RAISE(BVM_ERR_TYPE, "expected integer, got %s", bvm_type_name(bvmV_type(a)));
+    sp[-1] = bvmV_mkint(~bvmV_toint(a));
+    NEXT;
+  }
+  CASE(SHL)
+  BITOP(sp[-2] = bvmV_mkint((int32_t)((uint32_t)bvmV_toint(a) << ((uint32_t)bvmV_toint(b) & 31u))))
+  CASE(SHR)
+  BITOP(sp[-2] = bvmV_mkint(bvmV_toint(a) >> ((uint32_t)bvmV_toint(b) & 31u)))
+
+/* Comparisons; an int/int comparison directly followed by JUMPZ/JUMPNZ
+ * (the usual loop/if test) branches at once. */
+#define CMPOP(IOP, TEST)                                          \
+  {                                                               \
+    bvm_value a = sp[-2], b = sp[-1];                             \
+    int res;                                                      \
+    if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {             \
+      uint32_t nx = *pc;                                          \
+      res = bvmV_toint(a) IOP bvmV_toint(b);                      \
+      if ((nx & 0xFFu) == BVM_OP_JUMPZ) {                         \
+        sp -= 2;                                                  \
+        pc++;                                                     \
+        if (!res) DO_JUMP(nx >> 8);                               \
+        NEXT;                                                     \
+      }                                                           \
+      if ((nx & 0xFFu) == BVM_OP_JUMPNZ) {                        \
+        sp -= 2;                                                  \
+        pc++;                                                     \
+        if (res) DO_JUMP(nx >> 8);                                \
+        NEXT;                                                     \
+      }                                                           \
+    } else {                                                      \
+      int r = bvmV_compare(a, b);                                 \
+      res = (TEST);                                               \
+    }                                                             \
+    sp[-2] = bvmV_mkint(res);                                     \
+    sp--;                                                         \
+    NEXT;                                                         \
+  }
+  CASE(EQ) CMPOP(==, r == 0)
+  CASE(NEQ) CMPOP(!=, r != 0)
+  CASE(LT) CMPOP(<, r == -1)
+  CASE(LTE) CMPOP(<=, r == -1 || r == 0)
+  CASE(GT) CMPOP(>, r == 1)
+  CASE(GTE) CMPOP(>=, r == 0 || r == 1)
+
+  CASE(GLOAD) {
+    uint32_t a = ARG(), c = vm->gcache[a];
+    const bvm_table *g = vm->globals;
+    if (BVM_LIKELY(c != 0) && g->node[c - 1].key == kstr[a]) {
+      *sp++ = g->node[c - 1].val;
+    } else {
+      int32_t i = bvmH_find(g, kstr[a]);
+      if (i >= 0) {
+        vm->gcache[a] = (uint32_t)i + 1;
+        *sp++ = g->node[i].val;
+      } else {
+        *sp++ = BVMV_NIL;
+      }
+    }
+    NEXT;
+  }
+  CASE(GSTORE) {
+    uint32_t a = ARG(), c = vm->gcache[a];
+    bvm_table *g = vm->globals;
+    bvm_value v = *--sp;
+    if (BVM_LIKELY(c != 0) && g->node[c - 1].key == kstr[a]) {
+      if (v == BVMV_NIL) {
+        bvmH_delnode(g, (int32_t)c - 1);
+      } else {
+        g->node[c - 1].val = v;
+        bvmH_touch(g, (int32_t)c - 1);
+      }
+    } else {
+      int32_t i;
+      rc = bvmH_set_idx(vm, g, kstr[a], v, &i);
+      if (rc != BVM_OK) goto error;
+      if (i >= 0) vm->gcache[a] = (uint32_t)i + 1;
+    }
+    NEXT;
+  }
+  CASE(LLOAD) {
+    bvm_value v = base[ARG()];
+    if (BVM_UNLIKELY(v == BVMV_ABSENT)) goto err_lnum;
+    *sp++ = v;
+    NEXT;
+  }
+  CASE(LSTORE) {
+    base[ARG()] = *--sp;
+    NEXT;
+  }
+  CASE(PUSHT) {
+    bvm_table *t;
+    GCCHECK();
+    t = bvmH_new(vm);
+    if (t == NULL) {
+      rc = BVM_ERR_MEMORY;
+      goto error;
+    }
+    *sp++ = bvmH_val(t);
+    NEXT;
+  }
+  CASE(TPUT) {
+    bvm_value t = sp[-3], k = sp[-2], v = sp[-1];
+    if (BVM_LIKELY(bvmV_istable(t) && (bvmV_isstring(k) || bvmV_isint(k)) && v != BVMV_NIL &&
+                   !bvmV_isclosure(v))) {
+      bvm_table *h = bvmH_of(t);
+      int32_t i = bvmH_find(h, k);
+      if (i >= 0 && h->node[i].key == k) { /* overwrite in place, same key object */
+        h->node[i].val = v;
+        if (h->btail[h->node[i].bucket] != i) bvmH_touch(h, i);
+        sp -= 3;
+        NEXT;
+      }
+    }
+    if (BVM_UNLIKELY(!bvmV_istable(t))) goto err_table3;
+    if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
+    if (bvmV_isclosure(v)) {
+      rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
+      if (rc != BVM_OK) goto error;
+    }
+    rc = bvmH_set(vm, bvmH_of(t), k, v);
+    if (rc != BVM_OK) goto error;
+    sp -= 3;
+    NEXT;
+  }
+  CASE(TLIT) {
+    bvm_value t = sp[-3], k = sp[-2], v = sp[-1];
+    if (BVM_UNLIKELY(!bvmV_istable(t))) goto err_table3;
+    if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
+    if (bvmV_isclosure(v)) {
+      rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
+      if (rc != BVM_OK) goto error;
+    }
+    rc = bvmH_set(vm, bvmH_of(t), k, v);
+    if (rc != BVM_OK) goto error;
+    sp -= 2;
+    NEXT;
+  }
+  CASE(TGET) {
+    bvm_value t = sp[-2], k = sp[-1];
+    int32_t i;
+    if (BVM_UNLIKELY(!bvmV_istable(t))) RAISE(BVM_ERR_TYPE, "expected table, got %s",
+                                              bvm_type_name(bvmV_type(t)));
+    if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
+    i = bvmH_find(bvmH_of(t), k);
+    sp[-2] = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
+    sp--;
+    NEXT;
+  }
+  CASE(CLOSURE) {
+    uint32_t a = ARG();
+    const bvm_funcdesc *fd = &m->funcs[a];
+    bvm_closure *c;
+    GCCHECK();
+    c = bvmF_new(vm, 0, a, base[0], (uint16_t)(fd->ncaptured - 1));
+    if (c == NULL) {
+      rc = BVM_ERR_MEMORY;
+      goto error;
+    }
+    if (fd->ncaptured > 1) memcpy(c->env, base + 1, sizeof(bvm_value) * (fd->ncaptured - 1u));
+    *sp++ = bvmF_val(c);
+    NEXT;
+  }
+  CASE(CALL) {
+    uint32_t n = ARG();
+    bvm_value *fpos = sp - n - 1;
+    bvm_value fv = *fpos;
+    const bvm_closure *cl;
+    COUNT();
+    seg = pc;
+    if (BVM_UNLIKELY(!bvmV_isclosure(fv)))
+      RAISE(BVM_ERR_TYPE, "expected closure, got %s", bvm_type_name(bvmV_type(fv)));
+    if (BVM_UNLIKELY(vm->icount >= vm->ilimit)) RAISE(BVM_ERR_BUDGET, "%s", "");
+    if (BVM_UNLIKELY(vm->depth >= vm->max_depth)) RAISE(BVM_ERR_STACK, "call depth exceeded");
+    GCCHECK();
+    cl = bvmF_of(fv);
+    if (cl->native) {
+      uint32_t fidx = (uint32_t)(fpos - vm->stack);
+      fr->pc = pc;
+      rc = call_native(vm, cl, fidx, (int)n);
+      fr = &vm->frames[vm->nframes - 1];
+      base = vm->stack + fr->base;
+      sp = vm->stack + fidx + 1;
+      if (rc != BVM_OK) {
+        sp--;
+        goto error;
+      }
+      NEXT;
+    } else {
+      const bvm_funcdesc *fd = &m->funcs[cl->idx];
+      uint32_t fidx = (uint32_t)(fpos - vm->stack);
+      uint32_t nc = fd->ncaptured, np = fd->nparams, passed = n < np ? n : np, i;
+      uint64_t need = (uint64_t)fidx + fd->nslots + fd->maxstack + 1;
+      if (BVM_UNLIKELY(need > vm->stack_size)) {
+        SAVE();
+        rc = grow_stack(vm, need);
+        if (rc != BVM_OK) goto error;
+        base = vm->stack + fr->base;
+        sp = vm->stack + vm->top;
+        fpos = vm->stack + fidx;
+      }
+      if (BVM_UNLIKELY(vm->nframes == vm->capframes)) {
+        rc = grow_frames(vm);
+        if (rc != BVM_OK) goto error;
+      }
+      vm->frames[vm->nframes - 1].pc = pc;
+      fpos[0] = cl->self;
+      if (nc > 1) {
+        for (i = passed; i-- > 0;) fpos[nc + i] = fpos[1 + i];
+        for (i = 1; i < nc; i++) fpos[i] = cl->env[i - 1];
+      }
+      for (i = passed; i < np; i++) fpos[nc + i] = BVMV_ABSENT;
+      for (i = nc + np; i < fd->nslots; i++) fpos[i] = BVMV_NIL;
+      fr = &vm->frames[vm->nframes++];
+      fr->base = fidx;
+      fr->func = cl->idx;
+      vm->depth++;
+      base = fpos;
+      sp = base + fd->nslots;
+      pc = code + fd->start;
+      seg = pc;
+      NEXT;
+    }
+  }
+  CASE(RET0) {
+    COUNT();
+    vm->nframes--;
+    vm->depth--;
+    base[0] = BVMV_NIL;
+    goto do_return;
+  }
+  CASE(RET1) {
+    COUNT();
+    vm->nframes--;
+    vm->depth--;
+    base[0] = sp[-1];
+    goto do_return;
+  }
+  CASE(JUMP) {
+    DO_JUMP(ARG());
+    NEXT;
+  }
+  CASE(JUMPZ) {
+    bvm_value c = *--sp;
+    if (!bvmV_truthy(c)) DO_JUMP(ARG());
+    NEXT;
+  }
+  CASE(JUMPNZ) {
+    bvm_value c = *--sp;
+    if (bvmV_truthy(c)) DO_JUMP(ARG());
+    NEXT;
+  }
+#ifndef BVM_USE_CGOTO
+  default:
+    RAISE(BVM_ERR_INSTR, "opcode %u", w & 0xFFu);
+  }
+#endif
+
+do_return:
+  sp = base + 1;
+  if (vm->nframes == stop) {
+    vm->top = (uint32_t)(sp - vm->stack);
+    return BVM_OK;
+  }
+  fr = &vm->frames[vm->nframes - 1];
+  base = vm->stack + fr->base;
+  pc = fr->pc;
+  seg = pc;
+  NEXT;
+
+err_arith2: {
+  bvm_value a = sp[-2], b = sp[-1];
+  bvm_value bad = bvmV_isnum(a) ? b : a;
+  RAISE(BVM_ERR_TYPE, "expected integer or float, got %s", bvm_type_name(bvmV_type(bad)));
+}
+err_bit2: {
+  bvm_value a = sp[-2], b = sp[-1];
+  bvm_value bad = bvmV_isint(a) ? b : a;
+  RAISE(BVM_ERR_TYPE, "expected integer, got %s", bvm_type_name(bvmV_type(bad)));
+}
+err_div:
+  RAISE(BVM_ERR_ARITH, "%s", "");
+err_table3:
+  RAISE(BVM_ERR_TYPE, "expected table, got %s", bvm_type_name(bvmV_type(sp[-3])));
+err_key: {
+  /* the key is the second operand of TGET (top) or TPUT/TLIT (below the value) */
+  uint32_t op = w & 0xFFu;
+  bvm_value k = op == BVM_OP_TGET ? sp[-1] : sp[-2];
+  RAISE(BVM_ERR_TYPE, "a %s value can't be used as table key", bvm_type_name(bvmV_type(k)));
+}
+err_lnum: {
+  const bvm_funcdesc *fd = &m->funcs[fr->func];
+  uint32_t slot = ARG();
+  if (slot >= fd->ncaptured)
+    RAISE(BVM_ERR_LNUM, "not enough local symbols in stack (parameter %u of %u was not passed)",
+          slot - fd->ncaptured + 1u, (unsigned)fd->nparams);
+  RAISE(BVM_ERR_LNUM,
+        "not enough local symbols in stack (captured slot %u holds a parameter that was not passed)",
+        slot);
+}
+error:
+  COUNT();
+  if (vm->err_code == BVM_OK) { /* defensive: every path raises */
+    bvmE_raise(vm, rc ? (bvm_error)rc : BVM_ERR_HOST, "internal error");
+  }
+  if (vm->err_offset < 0) vm->err_offset = (int64_t)(pc - 1 - code);
+  vm->top = (uint32_t)(sp - vm->stack);
+  return (int)vm->err_code;
+}
+
+#ifdef BVM_USE_CGOTO
+#pragma GCC diagnostic pop
+#endif

@@ -1,0 +1,48 @@
+"""Build the one C extension of PyBuzz, ``pybuzz._bvm``.
+
+It is compiled from the Cython wrapper ``src/pybuzz/_bvm.pyx`` and every C file
+of the virtual machine in ``csrc/bvm/`` (globbed, so new files are picked up).
+Set ``PYBUZZ_SANITIZE=1`` to build with AddressSanitizer and UBSan.
+"""
+from __future__ import annotations
+
+import glob
+import os
+
+from Cython.Build import cythonize
+from setuptools import Extension, setup
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _rel(pattern: str) -> list[str]:
+    """Paths matching ``pattern`` relative to this file (setuptools wants relative paths)."""
+    return sorted(os.path.relpath(p, HERE) for p in glob.glob(os.path.join(HERE, pattern)))
+
+
+c_sources = _rel("csrc/bvm/*.c")
+headers = _rel("csrc/bvm/*.h")
+
+compile_args = ["-std=c11", "-O2", "-Wall", "-Wextra"]
+link_args: list[str] = []
+if os.environ.get("PYBUZZ_SANITIZE", "") not in ("", "0"):
+    san = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-g", "-O1"]
+    compile_args += san
+    link_args += san
+
+ext = Extension(
+    "pybuzz._bvm",
+    sources=["src/pybuzz/_bvm.pyx", *c_sources],
+    include_dirs=["csrc/bvm"],
+    depends=headers,
+    extra_compile_args=compile_args,
+    extra_link_args=link_args,
+)
+
+setup(
+    ext_modules=cythonize(
+        [ext],
+        language_level=3,
+        compiler_directives={"embedsignature": True},
+    ),
+)

@@ -1,0 +1,206 @@
+"""The ``pybuzz`` command line.
+
+Sub-commands (more are added by registering a function in :data:`COMMANDS`)::
+
+    pybuzz compile flock.bzz [-o flock.bo] [-I DIR]...   bytecode + debug info
+    pybuzz run flock.bzz|flock.bo [-I DIR]...            as upstream's bzzrun
+    pybuzz disasm flock.bo|flock.bzz [-I DIR]...         listing with source positions
+
+Exit status: 0 on success, 1 on a compile, bytecode, runtime or I/O error,
+2 on a usage error.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Callable, Sequence
+
+from . import __version__
+from .errors import BuzzBytecodeError, BuzzCompileError, BuzzRuntimeError
+
+log = logging.getLogger("pybuzz.cli")
+
+#: ``argparse`` sub-parser factory -> registers one sub-command.
+CommandAdder = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
+
+
+class CliError(Exception):
+    """An error reported as ``pybuzz: message`` with exit status 1."""
+
+
+def _err(text: str) -> None:
+    sys.stdout.flush()
+    sys.stderr.write(text)
+    sys.stderr.flush()
+
+
+def _include_path(args: argparse.Namespace) -> list[str] | None:
+    return list(args.include) if args.include else None
+
+
+def _compile_path(path: str, include_path: list[str] | None) -> bytes:
+    from .compiler import compile_file
+
+    if not os.path.exists(path):
+        raise CliError(f"{path}: no such file")
+    return compile_file(path, include_path=include_path)
+
+
+def _read_script(path: str, include_path: list[str] | None) -> bytes:
+    """Bytecode of a ``.bo`` file, or of a ``.bzz`` file compiled now."""
+    if path.endswith(".bo"):
+        try:
+            with open(path, "rb") as f:
+                return f.read()
+        except OSError as exc:
+            raise CliError(f"{path}: {exc.strerror or exc}") from exc
+    return _compile_path(path, include_path)
+
+
+def _bo_name(path: str) -> str:
+    """The bytecode file name bzzrun would have been given for ``path``."""
+    if path.endswith(".bo"):
+        return path
+    root, ext = os.path.splitext(path)
+    return (root if ext else path) + ".bo"
+
+
+# ------------------------------------------------------------ commands
+def cmd_compile(args: argparse.Namespace) -> int:
+    src: str = args.source
+    out = args.output or _bo_name(src)
+    data = _compile_path(src, _include_path(args))
+    try:
+        Path(out).write_bytes(data)
+    except OSError as exc:
+        raise CliError(f"{out}: {exc.strerror or exc}") from exc
+    log.info("wrote %s (%d bytes)", out, len(data))
+    return 0
+
+
+def _add_compile(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("compile", help="compile a Buzz script to bytecode (.bo)",
+                       description="Compile a Buzz script (with its includes) to a .bo "
+                                   "module holding bytecode and debug information.")
+    p.add_argument("source", help="the .bzz script")
+    p.add_argument("-o", "--output", help="output file (default: the source with .bo)")
+    p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
+                   help="directory searched by include (repeatable)")
+    p.set_defaults(func=cmd_compile)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ._bvm import BuzzVM
+
+    script: str = args.script
+    name = _bo_name(script)
+    data = _read_script(script, _include_path(args))
+    vm = BuzzVM(robot_id=args.robot_id, budget=args.budget, max_depth=args.max_depth,
+                seed=args.seed)
+    try:
+        vm.load(data)
+    except BuzzBytecodeError as exc:
+        raise CliError(f"{name}: {exc}") from exc
+    except BuzzRuntimeError as exc:
+        if exc.file is not None:
+            where = f"{exc.file}:{exc.line}:{exc.col} : {exc.message}"
+        elif exc.offset is not None:
+            where = f"bytecode offset {exc.offset}: {exc.message}"
+        else:
+            where = f"unknown position : {exc.message}"
+        _err(f"{name}: execution terminated abnormally at {where}\n\n")
+        return 1
+    finally:
+        sys.stdout.flush()
+    sys.stdout.write(f"{name}: execution terminated correctly\n\n")
+    sys.stdout.flush()
+    vm.close()
+    return 0
+
+
+def _add_run(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("run", help="run a script's top level (as bzzrun does)",
+                       description="Run the top level of a Buzz script (.bzz or .bo) in one VM "
+                                   "with robot id 1 and no neighbours, printing log() output "
+                                   "on stdout, like upstream's bzzrun.")
+    p.add_argument("script", help="a .bzz script or a .bo module")
+    p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
+                   help="directory searched by include (repeatable)")
+    p.add_argument("--robot-id", type=int, default=1, help="robot id (default 1)")
+    p.add_argument("--budget", type=int, default=None,
+                   help="maximum number of VM instructions (default: unlimited)")
+    p.add_argument("--max-depth", type=int, default=1000, help="maximum call depth (default 1000)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed math.rng before the top level (default: seeded from the clock)")
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_disasm(args: argparse.Namespace) -> int:
+    from .compiler import disassemble
+
+    path: str = args.module
+    data = _read_script(path, _include_path(args))
+    try:
+        listing = disassemble(data)
+    except BuzzBytecodeError as exc:
+        raise CliError(f"{path}: {exc}") from exc
+    sys.stdout.write(listing)
+    return 0
+
+
+def _add_disasm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    p = sub.add_parser("disasm", help="list a module's bytecode with source positions",
+                       description="Print a human-readable listing of a .bo module (a .bzz "
+                                   "script is compiled first), with the source position of "
+                                   "every instruction.")
+    p.add_argument("module", help="a .bo module or a .bzz script")
+    p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
+                   help="directory searched by include (repeatable)")
+    p.set_defaults(func=cmd_disasm)
+
+
+#: Sub-command registrars, in the order they appear in ``pybuzz --help``.
+COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pybuzz",
+        description="PyBuzz: compile, run and inspect Buzz swarm scripts.")
+    parser.add_argument("--version", action="version", version=f"pybuzz {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output on stderr (repeatable)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for add in COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pybuzz`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.verbose:
+        logging.basicConfig(level=logging.DEBUG if args.verbose > 1 else logging.INFO,
+                            format="%(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except BuzzCompileError as exc:
+        _err(f"{exc}\n")
+        return 1
+    except BuzzBytecodeError as exc:
+        _err(f"pybuzz: {exc}\n")
+        return 1
+    except CliError as exc:
+        _err(f"pybuzz: {exc}\n")
+        return 1
+    except BrokenPipeError:
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
