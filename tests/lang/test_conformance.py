@@ -270,6 +270,75 @@ def test_runtime_error_classes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
         assert isinstance(exc, cls), f"{name}: {type(exc).__name__}"
 
 
+# ------------------------------------------------- includes of user files (1.9)
+
+def _run_files(files: dict[str, str], main: str) -> tuple[list[str], Optional[BaseException]]:
+    for name, text in files.items():
+        path = Path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    return _run(Case("inline", Path(main).resolve(), "", None, None))
+
+
+def test_include_relative_to_working_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Relative include names resolve against the cwd, not the including file's directory."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _run_files({"lib.bzz": 'where = "cwd"\n',
+                             "sub/lib.bzz": 'where = "sub"\n',
+                             "sub/main.bzz": 'include "lib.bzz"\nlog(where)\n'}, "sub/main.bzz")
+    assert exc is None, exc
+    assert lines == ["cwd"]
+
+
+def test_include_twice_runs_twice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """B19 (kept): only files on the current include chain are skipped."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _run_files({"count.bzz": "n = n + 1\nlog(\"count \", n)\n",
+                             "main.bzz": 'n = 0\ninclude "count.bzz"\ninclude "count.bzz"\n'
+                                         'include "./count.bzz"\nlog(n)\n'}, "main.bzz")
+    assert exc is None, exc
+    assert lines == ["count 1", "count 2", "count 3", "3"]
+
+
+def test_recursive_include_is_skipped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _run_files({"a.bzz": 'log("a start")\ninclude "b.bzz"\nlog("a end")\n',
+                             "b.bzz": 'log("b start")\ninclude "a.bzz"\ninclude "main.bzz"\nlog("b end")\n',
+                             "main.bzz": 'include "a.bzz"\nlog("main")\n'}, "main.bzz")
+    assert exc is None, exc
+    assert lines == ["a start", "b start", "b end", "a end", "main"]
+
+
+def test_include_is_a_token_level_splice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An include may appear in the middle of an expression (1.9)."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _run_files({"five.bzz": "5", "main.bzz": 'x = 1 + include "five.bzz" * 2\nlog(x)\n'},
+                            "main.bzz")
+    assert exc is None, exc
+    assert lines == ["11"]
+
+
+def test_included_named_functions_are_hoisted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _run_files({"lib.bzz": "function helper() { return 42 }\n",
+                             "main.bzz": 'log(helper())\ninclude "lib.bzz"\n'}, "main.bzz")
+    assert exc is None, exc
+    assert lines == ["42"]
+
+
+def test_include_error_in_included_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Compile errors inside an included file carry that file's canonical path and position."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.bzz").write_text("x = 1\ny = (2 +\n@)\n")
+    (tmp_path / "main.bzz").write_text('log(1)\ninclude "bad.bzz"\n')
+    with pytest.raises(pybuzz.BuzzCompileError) as info:
+        pybuzz.compiler.compile_file(str(tmp_path / "main.bzz"))
+    err = info.value
+    assert err.file == os.path.realpath(tmp_path / "bad.bzz")
+    assert (err.line, err.col) == (3, 0)
+    assert err.message.startswith("Syntax error: unknown character '@'")
+
+
 # ------------------------------------------------------------------- the CLI
 
 CLI_CASES = ["ex01_separators", "ex07_table_keys", "ex13_math", "ex22_closures_misc",
