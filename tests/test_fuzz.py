@@ -652,3 +652,140 @@ def test_table_operations_match_model(ops: list[tuple[str, tuple[str, str], int]
     finally:
         vm.close()
     assert lines == expected, src
+
+
+# --------------------------------------------------- (e) string functions
+_libc.strtol.restype = ctypes.c_long
+_libc.strtol.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_char_p), ctypes.c_int]
+_libc.strtof.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_char_p)]
+
+
+def _c_parse(fn: Callable[..., object], text: str, *extra: int) -> Optional[object]:
+    """``fn(text, &end, ...)``; None when nothing was parsed (end == text)."""
+    buf = ctypes.create_string_buffer(text.encode())
+    end = ctypes.c_char_p()
+    value = fn(buf, ctypes.byref(end), *extra)
+    consumed = ctypes.cast(end, ctypes.c_void_p).value - ctypes.addressof(buf)  # type: ignore[operator]
+    return None if consumed == 0 else value
+
+
+def _fmt_any(v: object) -> str:
+    if v is None:
+        return "[nil]"
+    if isinstance(v, str):
+        return v
+    if isinstance(v, np.float32) and np.isnan(v):
+        return "-nan" if np.signbit(v) else "nan"
+    return fmt(v)  # type: ignore[arg-type]
+
+
+def _sub_model(s: str, n: int, m: Optional[int]) -> Optional[str]:
+    if m is None:
+        return None if n < 0 or n >= len(s) else s[n:]
+    if n < 0 or n >= len(s) or m < n:
+        return None
+    return s[n:min(m, len(s))]
+
+
+STRING_CHARS = st.sampled_from(list("0123456789 +-.eExXaAfinNtyb\t,;_%#'"))
+STRING_OPS = st.lists(st.tuples(st.text(STRING_CHARS, max_size=12), st.integers(-3, 14),
+                                st.one_of(st.none(), st.integers(-3, 16))), min_size=1, max_size=12)
+
+
+@FUZZ
+@given(STRING_OPS)
+def test_string_functions_match_c_library(items: list[tuple[str, int, Optional[int]]]) -> None:
+    src: list[str] = []
+    expected: list[str] = []
+    for text, n, m in items:
+        lit = f'"{text}"'
+        sub_call = f"string.sub({lit}, {n})" if m is None else f"string.sub({lit}, {n}, {m})"
+        src.append(f'log({sub_call}, "|", string.length({lit}), "|", string.toint({lit}), "|", '
+                   f'string.tofloat({lit}), "|", string.concat({lit}, {lit}, "!"))')
+        toint = _c_parse(_libc.strtol, text, 10)
+        tofloat = _c_parse(_libc.strtof, text)
+        expected.append("|".join([
+            _fmt_any(_sub_model(text, n, m)), str(len(text)),
+            _fmt_any(None if toint is None else wrap(int(toint))),  # type: ignore[call-overload]
+            _fmt_any(None if tofloat is None else F32(tofloat)),   # type: ignore[arg-type]
+            text + text + "!"]))
+    lines: list[str] = []
+    vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=1_000_000)
+    try:
+        vm.load("\n".join(src) + "\n")
+    finally:
+        vm.close()
+    assert lines == expected, "\n".join(src)
+
+
+# ------------------------------------------------------ (f) comparisons
+# cmp of section 3.5: nil smallest; numbers numerically (mixed via float32);
+# strings byte-wise; a string against a number through the number's %d / %f
+# text; a table greater than every other non-nil value.
+Operand = tuple  # ("nil",) | ("int", v) | ("float", text, f32) | ("str", s) | ("table",)
+
+
+def _num_text(o: Operand) -> str:
+    return str(o[1]) if o[0] == "int" else "%f" % float(o[2])
+
+
+def _sign(x: int) -> int:
+    return (x > 0) - (x < 0)
+
+
+def _cmp_model(a: Operand, b: Operand) -> int:
+    ka, kb = a[0], b[0]
+    if ka == "nil" or kb == "nil":
+        return 0 if ka == kb else (-1 if ka == "nil" else 1)
+    if ka == "table" and kb == "table":
+        return 1  # two distinct table literals: unequal (their order is by address)
+    if ka == "table" or kb == "table":
+        return 1 if ka == "table" else -1
+    if ka == "str" or kb == "str":
+        x = a[1] if ka == "str" else _num_text(a)
+        y = b[1] if kb == "str" else _num_text(b)
+        xb, yb = x.encode(), y.encode()
+        return _sign((xb > yb) - (xb < yb))
+    va = a[1] if ka == "int" else a[2]
+    vb = b[1] if kb == "int" else b[2]
+    return _cmp(va, vb)
+
+
+def _operand_text(o: Operand) -> str:
+    if o[0] == "nil":
+        return "nil"
+    if o[0] == "table":
+        return "{}"
+    if o[0] == "str":
+        return f'"{o[1]}"'
+    text = str(o[1]) if o[0] == "int" else o[1]
+    return f"({text})" if text.startswith("-") else text
+
+
+OPERANDS = st.one_of(
+    st.just(("nil",)), st.just(("table",)),
+    st.one_of(st.integers(-20, 20), st.integers(-2 ** 31, 2 ** 31 - 1)).map(lambda i: ("int", i)),
+    float_lits().map(lambda e: ("float", e[1], e[2])),
+    st.text(st.sampled_from(list("0123456789.-aZ ")), max_size=6).map(lambda s: ("str", s)),
+    st.sampled_from(["7", "7.000000", "10", "9", "-1", "2.500000", "0"]).map(lambda s: ("str", s)))
+CMP_OPS = {"==": lambda c: c == 0, "!=": lambda c: c != 0, "<": lambda c: c < 0,
+           "<=": lambda c: c <= 0, ">": lambda c: c > 0, ">=": lambda c: c >= 0}
+
+
+@FUZZ
+@given(st.lists(st.tuples(OPERANDS, st.sampled_from(sorted(CMP_OPS)), OPERANDS), min_size=1, max_size=20))
+def test_comparisons_match_model(triples: list[tuple[Operand, str, Operand]]) -> None:
+    src: list[str] = []
+    expected: list[str] = []
+    for a, op, b in triples:
+        if a[0] == "table" and b[0] == "table":
+            op = "==" if op in ("==", "<", "<=") else "!="  # two distinct tables: order is by address
+        src.append(f"log(({_operand_text(a)} {op} {_operand_text(b)}))")
+        expected.append(str(int(CMP_OPS[op](_cmp_model(a, b)))))
+    lines: list[str] = []
+    vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=1_000_000)
+    try:
+        vm.load("\n".join(src) + "\n")
+    finally:
+        vm.close()
+    assert lines == expected, "\n".join(src)

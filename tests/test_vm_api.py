@@ -224,6 +224,18 @@ def test_closures_from_script(make_vm) -> None:
     assert vm.globals["mk"](1)(1) == 2
 
 
+def test_closure_self_and_builtin_natives(make_vm) -> None:
+    vm = make_vm("t = {.n = 4, .get = function() { return self.n }}")
+    t = vm.globals["t"]
+    get = t["get"]
+    assert get() == 4
+    assert get.self.same(t) and get.self == {"n": 4, "get": get}
+    sqrt = vm.globals["math"]["sqrt"]
+    assert sqrt.is_native and sqrt.self is not None
+    assert sqrt(16.0) == 4.0
+    assert vm.globals["size"]({"a": 1, "b": 2}) == 2
+
+
 def test_python_callables_become_native_closures(make_vm) -> None:
     vm = make_vm("function apply(f, x) { return f(x) }\nfunction callcb() { return cb() }\n"
                  "function kind(f) { return type(f) }")
@@ -404,6 +416,20 @@ def test_division_by_zero(make_vm) -> None:
     assert info.value.message == "division by zero"
     assert info.value.code == "ARITH"
     assert (info.value.line, info.value.col) == (2, 11)
+
+
+def test_unknown_swarm_id(make_vm) -> None:
+    vm = make_vm("function f() {\n  return swarm.union(5, {}, {})\n}")
+    with pytest.raises(pybuzz.BuzzSwarmError) as info:
+        vm.call("f")
+    assert str(info.value) == "<string>:2:15: unknown swarm id"
+    assert info.value.code == "SWARM"
+
+
+def test_empty_script(make_vm) -> None:
+    vm = make_vm("")
+    assert vm.state == "done"
+    assert vm.globals["id"] == 1
 
 
 def test_error_in_top_level_on_load(make_vm) -> None:
@@ -809,3 +835,39 @@ def test_env_and_version() -> None:
     assert _bvm.VM_VERSION == "0.1.0"
     assert _bvm.BYTECODE_VERSION == (1, 0)
     assert os.path.basename(_bvm.__file__).startswith("_bvm")
+
+
+# ----------------------------------------------------- property tests
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_keys = st.one_of(st.integers(-2**31, 2**31 - 1),
+                  st.text(alphabet=st.characters(blacklist_characters="\0",
+                                                 blacklist_categories=("Cs",)), max_size=8))
+_scalars = st.one_of(st.integers(-2**40, 2**40), st.floats(allow_nan=False, width=32),
+                     st.text(alphabet=st.characters(blacklist_characters="\0",
+                                                    blacklist_categories=("Cs",)), max_size=12))
+_values = st.recursive(_scalars, lambda inner: st.dictionaries(_keys, inner, max_size=5),
+                       max_leaves=20)
+
+
+def _expected(v: object) -> object:
+    if isinstance(v, dict):
+        return {k: _expected(x) for k, x in v.items()}
+    if isinstance(v, int):
+        return (v + 2**31) % 2**32 - 2**31
+    if isinstance(v, float):
+        return f32(v)
+    return v
+
+
+@settings(max_examples=150, deadline=None)
+@given(_values)
+def test_values_round_trip(value: object) -> None:
+    with pybuzz.BuzzVM(script=IDENT + "function keep(x) { kept = x }") as vm:
+        got = vm.call("ident", value)
+        want = _expected(value)
+        assert got == want
+        vm.call("keep", value)
+        vm.gc()
+        kept = vm.globals["kept"]
+        assert (kept.to_dict() if isinstance(kept, pybuzz.BuzzTable) else kept) == want

@@ -74,6 +74,14 @@ int bvmE_type(bvm_vm *vm, const char *what, bvm_value v) {
   return bvmE_raise(vm, BVM_ERR_TYPE, "expected %s, got %s", what, bvm_type_name(bvmV_type(v)));
 }
 
+void bvmE_forget(bvm_vm *vm) {
+  if (vm->err_code == BVM_OK) return;
+  vm->err_code = BVM_OK;
+  vm->err_offset = -1;
+  vm->err_msg[0] = '\0';
+  if (vm->state == BVM_STATE_ERROR) vm->state = vm->state_before_error;
+}
+
 bvm_error bvm_error_code(const bvm_vm *vm) { return vm->err_code; }
 const char *bvm_error_message(const bvm_vm *vm) { return vm->err_code ? vm->err_msg : ""; }
 int64_t bvm_error_offset(const bvm_vm *vm) { return vm->err_code ? vm->err_offset : -1; }
@@ -234,7 +242,7 @@ int bvm_execute(bvm_vm *vm) {
   if (rc != BVM_OK) return rc;
   if (vm->mod == NULL) return bvmE_raise(vm, BVM_ERR_STATE, "no code loaded");
   if (vm->centry != 0) return bvmE_raise(vm, BVM_ERR_STATE, "cannot execute the top level while running");
-  if (vm->state == BVM_STATE_DONE) return BVM_OK;
+  if (vm->state == BVM_STATE_DONE || vm->main_done) return BVM_OK;
   if (vm->running_main) return bvmE_raise(vm, BVM_ERR_STATE, "the top level is already running");
   vm->icount = 0;
   if (bvmV_reserve(vm, 1) != BVM_OK) return (int)vm->err_code;
@@ -249,6 +257,7 @@ int bvm_execute(bvm_vm *vm) {
   rc = bvmV_call(vm, fidx, 0);
   vm->running_main = 0;
   vm->centry--;
+  if (rc == BVM_OK) vm->main_done = 1;
   if (rc != BVM_OK) {
     vm->nframes = nframes;
     vm->depth = depth;
@@ -294,6 +303,7 @@ int bvm_call_name(bvm_vm *vm, const char *name, int argc, const bvm_value *argv,
   rc = entry_check(vm);
   if (rc != BVM_OK) return rc;
   if (name == NULL) name = "";
+  if (vm->mod == NULL) return bvmE_raise(vm, BVM_ERR_STATE, "no code loaded");
   s = bvmS_intern(vm, name, strlen(name), 0);
   if (s == NULL) return (int)vm->err_code;
   f = bvmH_get(vm->globals, bvmS_val(s));

@@ -133,6 +133,7 @@ struct bvm_vm {
   uint32_t max_depth;
   uint32_t centry;       /* nesting of bvm_execute/bvm_call entries */
   int running_main;
+  int main_done;         /* the top level ran to its end (bvm_execute is then a no-op) */
 
   /* instruction budget */
   uint64_t icount;
@@ -177,6 +178,8 @@ int bvmE_raise(bvm_vm *vm, bvm_error code, const char *fmt, ...)
 #endif
     ;
 int bvmE_vraise(bvm_vm *vm, bvm_error code, const char *fmt, va_list ap);
+/* Drop the pending error without unwinding (internal retry paths). */
+void bvmE_forget(bvm_vm *vm);
 /* "type mismatch: expected <what>, got <type of v>" */
 int bvmE_type(bvm_vm *vm, const char *what, bvm_value v);
 

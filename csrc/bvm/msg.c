@@ -26,6 +26,7 @@ typedef struct {
   uint32_t len;
   uint16_t sid; /* swarm id (JOIN/LEAVE) or stigmergy id (PUT/QUERY) */
   uint16_t ts;  /* PUT/QUERY timestamp */
+  uint32_t vh;  /* PUT/QUERY: hash of (sid, key) */
   bvm_value key; /* PUT/QUERY key (marked) */
 } sw_out;
 
@@ -58,6 +59,10 @@ typedef struct {
   uint64_t inseq;
   int processing;
   uint64_t rejected;
+  /* counting filter over the (sid, key) hashes of pending PUT/QUERY
+   * messages: a zero counter proves there is no duplicate to look for */
+  uint32_t *vcnt;
+  uint32_t vmask, vpending;
   sw_roots *roots;
   bvm_value *names;
   uint32_t nnames, capnames;
@@ -101,6 +106,7 @@ static void msg_destroy(bvm_vm *vm, void *p) {
   }
   if (st->in != NULL) bvm_alloc(vm, st->in, sizeof(sw_in) * st->capin, 0);
   if (st->names != NULL) bvm_alloc(vm, st->names, sizeof(bvm_value) * st->capnames, 0);
+  if (st->vcnt != NULL) bvm_alloc(vm, st->vcnt, sizeof(uint32_t) * ((size_t)st->vmask + 1), 0);
   bvm_alloc(vm, st, sizeof(sw_msgstate), 0);
 }
 
@@ -495,6 +501,34 @@ static int decode(bvm_vm *vm, sw_reader *r, bvm_value *out, int depth) {
 
 int sw_decode(bvm_vm *vm, sw_reader *r, bvm_value *out) { return decode(vm, r, out, 0); }
 
+uint32_t sw_key_hash(bvm_value k) {
+  uint32_t h;
+  switch (bvm_typeof(k)) {
+    case BVM_TINT:
+    case BVM_TFLOAT: {
+      float f = bvm_typeof(k) == BVM_TINT ? (float)bvm_int_of(k) : bvm_float_of(k);
+      if (f == 0.0f) return 0; /* 0 and -0.0 */
+      memcpy(&h, &f, sizeof h);
+      break;
+    }
+    case BVM_TSTRING:
+      h = bvm_string_id(k);
+      break;
+    case BVM_TNIL:
+      return 0;
+    default: /* tables, userdata: identity */
+      h = (uint32_t)(k >> 3) ^ (uint32_t)(k >> 35);
+      break;
+  }
+  /* murmur3 finaliser: float bits of small integers have zero low bits */
+  h ^= h >> 16;
+  h *= 0x85ebca6bu;
+  h ^= h >> 13;
+  h *= 0xc2b2ae35u;
+  h ^= h >> 16;
+  return h;
+}
+
 int sw_key_equal(bvm_value a, bvm_value b) {
   bvm_type ta = bvm_typeof(a), tb = bvm_typeof(b);
   if ((ta == BVM_TINT || ta == BVM_TFLOAT) && (tb == BVM_TINT || tb == BVM_TFLOAT)) {
@@ -524,9 +558,14 @@ static int queue_push(bvm_vm *vm, sw_queue *q, const sw_out *m) {
   return BVM_OK;
 }
 
-/* Remove the i-th pending message (0 = oldest). */
-static void queue_remove(bvm_vm *vm, sw_queue *q, uint32_t i) {
+/* Remove the i-th pending message (0 = oldest) of kind k. */
+static void queue_remove(bvm_vm *vm, sw_msgstate *st, int k, uint32_t i) {
+  sw_queue *q = &st->q[k];
   sw_out *m = &q->v[q->head + i];
+  if ((k == SW_MSG_PUT || k == SW_MSG_QUERY) && st->vcnt != NULL) {
+    if (st->vcnt[m->vh & st->vmask] > 0) st->vcnt[m->vh & st->vmask]--;
+    st->vpending--;
+  }
   if (m->data != NULL) bvm_alloc(vm, m->data, m->len, 0);
   if (i == 0) {
     q->head++;
@@ -538,7 +577,8 @@ static void queue_remove(bvm_vm *vm, sw_queue *q, uint32_t i) {
 }
 
 /* Take ownership of the buffer's bytes as a message. */
-static int out_queue(bvm_vm *vm, int kind, sw_buf *b, uint16_t sid, uint16_t ts, bvm_value key) {
+static int out_queue(bvm_vm *vm, int kind, sw_buf *b, uint16_t sid, uint16_t ts, bvm_value key,
+                     uint32_t vh) {
   sw_msgstate *st = msg_state(vm);
   sw_out m;
   int rc;
@@ -560,6 +600,7 @@ static int out_queue(bvm_vm *vm, int kind, sw_buf *b, uint16_t sid, uint16_t ts,
   m.len = (uint32_t)b->cap;
   m.sid = sid;
   m.ts = ts;
+  m.vh = vh;
   m.key = key;
   rc = queue_push(vm, &st->q[kind], &m);
   if (rc != BVM_OK) {
@@ -583,7 +624,32 @@ int sw_out_broadcast(bvm_vm *vm, bvm_value topic, bvm_value value) {
     sw_buf_free(&b);
     return rc;
   }
-  return out_queue(vm, SW_MSG_BROADCAST, &b, 0, 0, bvm_nil());
+  return out_queue(vm, SW_MSG_BROADCAST, &b, 0, 0, bvm_nil(), 0);
+}
+
+/* Room in the counting filter for one more pending PUT/QUERY (load <= 1/2);
+ * rebuilt from the queues when it grows. */
+static int vfilter_reserve(bvm_vm *vm, sw_msgstate *st) {
+  uint32_t size = st->vcnt == NULL ? 0 : st->vmask + 1, nsize, i, k;
+  uint32_t *nc;
+  if (st->vcnt != NULL && (st->vpending + 1) * 2 <= size) return BVM_OK;
+  nsize = size ? size * 2 : 64;
+  if (nsize < size) return bvm_raise(vm, BVM_ERR_MEMORY, "queue too long");
+  nc = (uint32_t *)bvm_alloc(vm, NULL, 0, sizeof(uint32_t) * nsize);
+  if (nc == NULL) return BVM_ERR_MEMORY;
+  if (st->vcnt != NULL) bvm_alloc(vm, st->vcnt, sizeof(uint32_t) * size, 0);
+  st->vcnt = nc;
+  st->vmask = nsize - 1;
+  st->vpending = 0;
+  for (i = 0; i < nsize; i++) nc[i] = 0;
+  for (k = SW_MSG_PUT; k <= SW_MSG_QUERY; k++) {
+    const sw_queue *q = &st->q[k];
+    for (i = 0; i < q->n; i++) {
+      nc[q->v[q->head + i].vh & st->vmask]++;
+      st->vpending++;
+    }
+  }
+  return BVM_OK;
 }
 
 int sw_out_vstig(bvm_vm *vm, int kind, uint16_t sid, bvm_value key, bvm_value value,
@@ -591,7 +657,7 @@ int sw_out_vstig(bvm_vm *vm, int kind, uint16_t sid, bvm_value key, bvm_value va
   sw_msgstate *st = msg_state(vm);
   sw_buf b;
   int rc, k;
-  uint32_t i;
+  uint32_t i, vh;
   if (st == NULL) return sw_fail(vm);
   /* encode first: an unserialisable value is an error even when the
    * message would have been dropped */
@@ -606,14 +672,19 @@ int sw_out_vstig(bvm_vm *vm, int kind, uint16_t sid, bvm_value key, bvm_value va
     sw_buf_free(&b);
     return rc;
   }
+  vh = sw_key_hash(key) ^ ((uint32_t)sid * 0x9E3779B9u);
+  if ((rc = vfilter_reserve(vm, st)) != BVM_OK) {
+    sw_buf_free(&b);
+    return rc;
+  }
   /* at most one pending message per (sid, key), in PUT or QUERY */
-  for (k = SW_MSG_PUT; k <= SW_MSG_QUERY; k++) {
+  for (k = SW_MSG_PUT; k <= SW_MSG_QUERY && st->vcnt[vh & st->vmask] > 0; k++) {
     sw_queue *q = &st->q[k];
     for (i = 0; i < q->n; i++) {
       const sw_out *m = &q->v[q->head + i];
       if (m->sid == sid && sw_key_equal(m->key, key)) {
         if (ts > m->ts || (force && ts == m->ts)) {
-          queue_remove(vm, q, i);
+          queue_remove(vm, st, k, i);
           goto append;
         }
         sw_buf_free(&b);
@@ -622,7 +693,10 @@ int sw_out_vstig(bvm_vm *vm, int kind, uint16_t sid, bvm_value key, bvm_value va
     }
   }
 append:
-  return out_queue(vm, kind, &b, sid, ts, key);
+  if ((rc = out_queue(vm, kind, &b, sid, ts, key, vh)) != BVM_OK) return rc;
+  st->vcnt[vh & st->vmask]++;
+  st->vpending++;
+  return BVM_OK;
 }
 
 static int list_add(bvm_vm *vm, sw_msgstate *st, uint16_t id) {
@@ -663,7 +737,7 @@ int sw_out_joinleave(bvm_vm *vm, int kind, uint16_t swarm) {
   }
   for (i = 0; i < other->n; i++) {
     if (other->v[other->head + i].sid == swarm) {
-      queue_remove(vm, other, i);
+      queue_remove(vm, st, kind == SW_MSG_JOIN ? SW_MSG_LEAVE : SW_MSG_JOIN, i);
       break;
     }
   }
@@ -674,7 +748,7 @@ int sw_out_joinleave(bvm_vm *vm, int kind, uint16_t swarm) {
     sw_buf_free(&b);
     return rc;
   }
-  return out_queue(vm, kind, &b, swarm, 0, bvm_nil());
+  return out_queue(vm, kind, &b, swarm, 0, bvm_nil(), 0);
 }
 
 int sw_out_list(bvm_vm *vm, const uint16_t *ids, uint32_t n) {
@@ -745,7 +819,7 @@ void bvm_out_pop(bvm_vm *vm) {
     st->list_pending = 0;
     st->nlist = 0;
   } else {
-    queue_remove(vm, &st->q[k], 0);
+    queue_remove(vm, st, k, 0);
   }
 }
 

@@ -132,8 +132,11 @@ int sw_table_put_keepnil(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 int sw_closure_wire(bvm_vm *vm, bvm_value c, uint8_t *kind, uint32_t *addr);
 int sw_closure_from_wire(bvm_vm *vm, uint8_t kind, uint32_t addr, bvm_value *out);
 
-/* Key equality of stigmergy keys / message de-duplication. */
+/* Key equality of stigmergy keys / message de-duplication, and a hash
+ * consistent with it (numbers by value, strings by identifier, tables and
+ * userdata by identity). */
 int sw_key_equal(bvm_value a, bvm_value b);
+uint32_t sw_key_hash(bvm_value k);
 
 /* ------------------------------------------- module hooks (msg.c calls) */
 /* swarm.c */

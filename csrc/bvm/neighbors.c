@@ -390,7 +390,7 @@ static int global_neighbors(bvm_vm *vm, nb_state *st, bvm_value *out) {
 }
 
 int bvm_neighbors_reset(bvm_vm *vm) {
-  bvm_value t, p, n;
+  bvm_value t = bvm_nil(), p, n;
   int rc;
   NB_STATE(st);
   if ((rc = global_neighbors(vm, st, &t)) != BVM_OK) return rc;
@@ -403,7 +403,7 @@ int bvm_neighbors_reset(bvm_vm *vm) {
 
 int bvm_neighbor_add(bvm_vm *vm, uint16_t robot, float distance, float azimuth,
                      float elevation) {
-  bvm_value t, p = bvm_nil(), e, n;
+  bvm_value t = bvm_nil(), p = bvm_nil(), e, n;
   int rc;
   NB_STATE(st);
   if ((rc = global_neighbors(vm, st, &t)) != BVM_OK) return rc;

@@ -194,29 +194,7 @@ static int check_key(bvm_vm *vm, bvm_value k) {
   return bvm_raise(vm, BVM_ERR_TYPE, "a closure value can't be used as table key");
 }
 
-/* Lookup hash: equal keys (sw_key_equal: numbers by value, interned
- * strings, tables/userdata by identity) hash equally. */
-static uint32_t key_hash(bvm_value k) {
-  uint32_t h;
-  switch (bvm_typeof(k)) {
-    case BVM_TINT:
-    case BVM_TFLOAT: {
-      float f = bvm_typeof(k) == BVM_TINT ? (float)bvm_int_of(k) : bvm_float_of(k);
-      if (f == 0.0f) return 0; /* 0 and -0.0 */
-      memcpy(&h, &f, sizeof h);
-      break;
-    }
-    case BVM_TSTRING:
-      h = bvm_string_id(k);
-      break;
-    case BVM_TNIL:
-      return 0;
-    default:
-      h = (uint32_t)(k >> 3) ^ (uint32_t)(k >> 35);
-      break;
-  }
-  return h * 2654435761u;
-}
+#define key_hash(k) sw_key_hash(k)
 
 /* Index of the entry with key k, -1 if none. */
 static int32_t store_find(const st_store *s, bvm_value k) {
@@ -676,6 +654,7 @@ static int conflict(bvm_vm *vm, st_state *st, st_store *s, const st_entry *l0,
     int ln = bvm_typeof(l.value) == BVM_TNIL, rn = bvm_typeof(r.value) == BVM_TNIL;
     const st_entry *w = (ln == rn) ? (l.robot > r.robot ? &l : &r) : (ln ? &r : &l);
     c = *w;
+    c.key = l.key; /* the rooted local key object */
     have = 1;
   }
   if (!have) goto done; /* no winner: keep the local version */

@@ -274,6 +274,12 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
       bvmG_collect(vm);                                  \
     }                                                    \
   } while (0)
+/* After an allocation failed on the memory limit at a safe point: drop the
+ * error, collect, and let the caller retry once (3.x "after a full
+ * collection could not free enough"). */
+#define LIMIT_RETRY() \
+  (vm->err_code == BVM_ERR_MEMORY && vm->mem_limit != 0 && !vm->in_gc && \
+   (SAVE(), bvmE_forget(vm), bvmG_collect(vm), 1))
 #define RAISE(...)                    \
   do {                                \
     rc = bvmE_raise(vm, __VA_ARGS__); \
@@ -544,6 +550,7 @@ dispatch:
     bvm_table *t;
     GCCHECK();
     t = bvmH_new(vm);
+    if (t == NULL && LIMIT_RETRY()) t = bvmH_new(vm);
     if (t == NULL) {
       rc = BVM_ERR_MEMORY;
       goto error;
@@ -568,9 +575,12 @@ dispatch:
     if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
     if (bvmV_isclosure(v)) {
       rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
+      if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
       if (rc != BVM_OK) goto error;
+      sp[-1] = v;
     }
     rc = bvmH_set(vm, bvmH_of(t), k, v);
+    if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmH_set(vm, bvmH_of(t), k, v);
     if (rc != BVM_OK) goto error;
     sp -= 3;
     NEXT;
@@ -581,9 +591,12 @@ dispatch:
     if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
     if (bvmV_isclosure(v)) {
       rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
+      if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
       if (rc != BVM_OK) goto error;
+      sp[-1] = v;
     }
     rc = bvmH_set(vm, bvmH_of(t), k, v);
+    if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmH_set(vm, bvmH_of(t), k, v);
     if (rc != BVM_OK) goto error;
     sp -= 2;
     NEXT;
@@ -605,6 +618,7 @@ dispatch:
     bvm_closure *c;
     GCCHECK();
     c = bvmF_new(vm, 0, a, base[0], (uint16_t)(fd->ncaptured - 1));
+    if (c == NULL && LIMIT_RETRY()) c = bvmF_new(vm, 0, a, base[0], (uint16_t)(fd->ncaptured - 1));
     if (c == NULL) {
       rc = BVM_ERR_MEMORY;
       goto error;

@@ -8,7 +8,7 @@
  *
  *   cc -std=c11 -g -fsanitize=address,undefined -Icsrc/bvm csrc/tools/fuzz_msg.c \
  *      csrc/bvm/build-san/libbvm.a -lm -o /tmp/fuzz_msg
- *   /tmp/fuzz_msg script.bo [iterations] [seed]
+ *   /tmp/fuzz_msg script.bo [iterations] [seed] [memory-limit-bytes]
  *
  * The script should define init() and step(); the driver feeds it a corpus
  * of valid messages (those its own robots produce while running a few steps
@@ -60,6 +60,8 @@ static uint8_t *read_file(const char *path, size_t *len) {
   return buf;
 }
 
+static size_t mem_limit = 0;
+
 static bvm_vm *start(bvm_module *m, uint16_t id) {
   bvm_vm *vm = bvm_new(id);
   if (vm == NULL) return NULL;
@@ -71,6 +73,8 @@ static bvm_vm *start(bvm_module *m, uint16_t id) {
     bvm_free(vm);
     return NULL;
   }
+  /* the limit applies after start-up: out-of-memory paths of the runtime */
+  if (mem_limit > 0) bvm_set_memory_limit(vm, bvm_memory_used(vm) + mem_limit);
   return vm;
 }
 
@@ -119,6 +123,7 @@ int main(int argc, char **argv) {
     return 2;
   }
   if (argc > 3) rng_state ^= (uint64_t)strtoull(argv[3], NULL, 10) * 0x9E3779B97F4A7C15ull;
+  if (argc > 4) mem_limit = (size_t)strtoull(argv[4], NULL, 10);
   code = read_file(argv[1], &codelen);
   if (code == NULL) return 2;
   m = bvm_module_new(code, codelen, err, sizeof err);
@@ -137,7 +142,8 @@ int main(int argc, char **argv) {
     k = ncorpus;
     if (!host_step(b, 1, corpus + before, k - before, corpus, &ncorpus, CORPUS_MAX / 2)) break;
   }
-  if (bvm_get_state(a) == BVM_STATE_ERROR || bvm_get_state(b) == BVM_STATE_ERROR) {
+  if (mem_limit == 0 &&
+      (bvm_get_state(a) == BVM_STATE_ERROR || bvm_get_state(b) == BVM_STATE_ERROR)) {
     fprintf(stderr, "fuzz_msg: honest exchange failed: %s / %s\n", bvm_error_message(a),
             bvm_error_message(b));
     return 1;

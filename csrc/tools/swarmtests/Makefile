@@ -29,6 +29,7 @@ fuzz: ../fuzz_msg
 	$(PY) -c "import sys; sys.path.insert(0, '../../../src'); from pybuzz.compiler import compile_source; open('/tmp/swarm_fuzz.bo', 'wb').write(compile_source(open('fuzz/fuzz.bzz').read()))"
 	../fuzz_msg /tmp/swarm_fuzz.bo $(ITER) 1
 	../fuzz_msg /tmp/swarm_fuzz.bo $(ITER) 2
+	../fuzz_msg /tmp/swarm_fuzz.bo $(ITER) 3 2000 2>/dev/null
 
 clean:
 	rm -f ../swarmsim ../fuzz_msg ../test_api

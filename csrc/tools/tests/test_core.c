@@ -392,7 +392,11 @@ static void test_calls(const char *dir) {
       bvm_unref(vm, r2);
     }
   }
-  /* memory limit */
+  /* memory limit: garbage never hits it, live data does */
+  bvm_gc(vm);
+  bvm_set_memory_limit(vm, bvm_memory_used(vm) + 100 * 1024);
+  args[0] = bvm_int(200000);
+  CHECK(bvm_call_name(vm, "churn", 1, args, &r) == 0 && bvm_int_of(r) == 200000);
   bvm_set_memory_limit(vm, bvm_memory_used(vm) + 2 * 1024 * 1024);
   args[0] = bvm_int(1000000);
   CHECK(bvm_call_name(vm, "big", 1, args, &r) == BVM_ERR_MEMORY);
