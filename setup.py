@@ -39,9 +39,20 @@ ext = Extension(
     extra_link_args=link_args,
 )
 
+# The swarm hub's loop.  It calls the VM through the symbols exported by
+# pybuzz._bvm (see src/pybuzz/hub/hub_api.h), so it has no C sources of its own.
+hub_ext = Extension(
+    "pybuzz.hub._hubloop",
+    sources=["src/pybuzz/hub/_hubloop.pyx"],
+    include_dirs=["csrc/bvm", "src/pybuzz/hub"],
+    depends=[*headers, "src/pybuzz/hub/hub_api.h"],
+    extra_compile_args=compile_args,
+    extra_link_args=link_args,
+)
+
 setup(
     ext_modules=cythonize(
-        [ext],
+        [ext, hub_ext],
         language_level=3,
         compiler_directives={"embedsignature": True},
     ),

@@ -1,4 +1,4 @@
--- 5M iterations of float arithmetic (results exact in float32 and double)
+-- 10M iterations of float arithmetic (results exact in float32 and double)
 local function run(n)
   local x = 0.0
   local y = 0.0
@@ -10,4 +10,4 @@ local function run(n)
   end
   return x + y
 end
-print(string.format("%f", run(5000000)))
+print(string.format("%f", run(10000000)))

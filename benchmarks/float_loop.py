@@ -1,4 +1,4 @@
-# 5M iterations of float arithmetic (results exact in float32 and double)
+# 10M iterations of float arithmetic (results exact in float32 and double)
 def run(n):
     x = 0.0
     y = 0.0
@@ -10,4 +10,4 @@ def run(n):
     return x + y
 
 
-print("%f" % run(5000000))
+print("%f" % run(10000000))

@@ -8,10 +8,13 @@ the three lines must agree.
 * Buzz runs in this process through :class:`pybuzz.BuzzVM`: the script is
   compiled first (compile time reported separately), then only
   ``vm.load(bytecode)`` -- loading plus running the top level -- is timed.
-* CPython runs ``sys.executable NAME.py`` in a subprocess; Lua runs
-  ``lua5.4 NAME.lua`` (skipped with a message if ``lua5.4`` is not installed).
-  The wall time of the subprocess minus the interpreter's start-up time
-  (measured once with an empty program) is reported.
+* CPython runs ``NAME.py`` in a subprocess of ``sys.executable``; Lua runs
+  ``NAME.lua`` with ``lua5.4`` (skipped with a message if it is not
+  installed).  Each subprocess times the program itself (a small wrapper
+  around ``runpy.run_path`` / ``dofile``), so interpreter start-up is not
+  counted, just as Buzz's compile time is not: Python reports wall time
+  (``time.perf_counter``), Lua CPU time (``os.clock``, standard Lua has no
+  sub-second wall clock; the programs are single-threaded and CPU-bound).
 
 Targets: Buzz faster than CPython, and within 1.5x of Lua, on every benchmark.
 
@@ -53,18 +56,25 @@ def benchmarks() -> list[str]:
     return sorted(p.stem for p in HERE.glob("*.bzz"))
 
 
-def _wall(cmd: list[str]) -> tuple[float, str]:
-    t0 = time.perf_counter()
+#: Wrappers that run a benchmark program and report its own duration on stderr.
+PY_WRAPPER = ("import runpy, sys, time\n"
+              "t = time.perf_counter()\n"
+              "runpy.run_path(sys.argv[1], run_name='__main__')\n"
+              "sys.stdout.flush()\n"
+              "sys.stderr.write('BENCH_SECONDS=%r\\n' % (time.perf_counter() - t))\n")
+LUA_WRAPPER = ("local t = os.clock() dofile(%r) io.stdout:flush() "
+               "io.stderr:write(string.format('BENCH_SECONDS=%%.6f\\n', os.clock() - t))")
+
+
+def _timed(cmd: list[str]) -> tuple[float, str]:
+    """Run ``cmd``; (seconds reported by the wrapper, stdout)."""
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=HERE, timeout=600)
-    dt = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()}")
-    return dt, proc.stdout.strip()
-
-
-def startup(cmd: list[str]) -> float:
-    """Best-of-5 wall time of an interpreter running an empty program."""
-    return min(_wall(cmd)[0] for _ in range(5))
+    marks = [ln for ln in proc.stderr.splitlines() if ln.startswith("BENCH_SECONDS=")]
+    if not marks:
+        raise RuntimeError(f"{' '.join(cmd)}: no timing reported")
+    return float(marks[-1].split("=", 1)[1]), proc.stdout.strip()
 
 
 def run_buzz(name: str, repeat: int) -> tuple[float, float, str]:
@@ -90,13 +100,13 @@ def run_buzz(name: str, repeat: int) -> tuple[float, float, str]:
     return best, compile_s, out
 
 
-def run_external(cmd: list[str], repeat: int, base: float) -> tuple[float, str]:
+def run_external(cmd: list[str], repeat: int) -> tuple[float, str]:
     best = math.inf
     out = ""
     for _ in range(repeat):
-        dt, out = _wall(cmd)
+        dt, out = _timed(cmd)
         best = min(best, dt)
-    return max(best - base, 0.0), out
+    return best, out
 
 
 def _fmt(x: Optional[float], digits: int = 3) -> str:
@@ -119,10 +129,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     if not have_lua:
         print(f"note: {LUA} not found on PATH: Lua columns skipped "
               f"(install it with `apt-get install lua5.4`)")
-    py_base = startup([sys.executable, "-c", "pass"])
-    lua_base = startup([LUA, "-e", ""]) if have_lua else 0.0
-    print(f"interpreter start-up subtracted: python {py_base * 1000:.1f} ms"
-          + (f", lua {lua_base * 1000:.1f} ms" if have_lua else ""))
+    print(f"buzz: pybuzz in-process (load+run; compile separate); python: {sys.executable} "
+          f"{sys.version.split()[0]}" + (f"; lua: {shutil.which(LUA)}" if have_lua else ""))
 
     results: list[Result] = []
     for name in names:
@@ -132,9 +140,10 @@ def main(argv: Optional[list[str]] = None) -> int:
         except Exception as exc:  # report and go on with the other implementations
             r.errors.append(f"buzz: {type(exc).__name__}: {exc}")
         r.seconds["python"], r.outputs["python"] = run_external(
-            [sys.executable, f"{name}.py"], args.repeat, py_base)
+            [sys.executable, "-c", PY_WRAPPER, f"{name}.py"], args.repeat)
         if have_lua:
-            r.seconds["lua"], r.outputs["lua"] = run_external([LUA, f"{name}.lua"], args.repeat, lua_base)
+            r.seconds["lua"], r.outputs["lua"] = run_external([LUA, "-e", LUA_WRAPPER % f"{name}.lua"],
+                                                              args.repeat)
         if len(set(r.outputs.values())) > 1:
             r.errors.append("results differ: " + ", ".join(f"{k}={v!r}" for k, v in r.outputs.items()))
         results.append(r)

@@ -141,6 +141,21 @@ def test_disasm(tmp_path: Path) -> None:
     assert res2.stdout == res.stdout
 
 
+def test_run_options(tmp_path: Path) -> None:
+    _write(tmp_path, "o.bzz", "log(id, \" \", math.rng.uniform(1000))\nwhile (1) {}\n")
+    res = run_cli("run", "--robot-id", "7", "--seed", "3", "--budget", "1000", "o.bzz",
+                  cwd=tmp_path)
+    again = run_cli("run", "--robot-id", "7", "--seed", "3", "--budget", "1000", "o.bzz",
+                    cwd=tmp_path)
+    assert res.returncode == 1
+    assert res.stdout == again.stdout and res.stdout.startswith("7 ")
+    assert res.stderr.startswith(f"o.bo: execution terminated abnormally at "
+                                 f"{os.path.realpath(tmp_path / 'o.bzz')}:2:")
+    assert res.stderr.endswith(" : instruction budget exceeded\n\n")
+    res = run_cli("run", "--robot-id", "70000", "o.bzz", cwd=tmp_path)
+    assert (res.returncode, res.stderr) == (1, "pybuzz: robot_id must be in 0..65535, got 70000\n")
+
+
 def test_usage_errors() -> None:
     res = run_cli()
     assert res.returncode == 2

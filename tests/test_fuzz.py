@@ -7,7 +7,17 @@
     ``BuzzRuntimeError``;
 (c) generated well-typed arithmetic expressions print exactly what a model of
     Buzz arithmetic (int32 wrap-around, float32, the reference's ``/`` and
-    ``%`` rules, shift counts masked with 31) predicts.
+    ``%`` rules, shift counts masked with 31) predicts;
+(d) random sequences of table writes, deletions and reads agree with a model
+    of the reference's table (10 buckets, insertion order, key unification,
+    string identifiers), including the iteration order of ``foreach`` and
+    ``clone``;
+(e) ``string.sub/length/toint/tofloat/concat`` agree with a model built on the
+    C library's ``strtol``/``strtof``;
+(f) the six comparison operators agree with the three-way ``cmp`` of 3.5 over
+    nil, numbers, strings and tables;
+(g) float literals are rounded to the nearest float32 exactly like ``strtof``
+    (no double rounding through a Python float).
 
 The default run is short; set ``PYBUZZ_FUZZ_EXAMPLES=N`` for N examples per test.
 """
@@ -15,6 +25,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import decimal
 import os
 import struct
 from pathlib import Path
@@ -789,3 +800,124 @@ def test_comparisons_match_model(triples: list[tuple[Operand, str, Operand]]) ->
     finally:
         vm.close()
     assert lines == expected, "\n".join(src)
+
+
+# ---------------------------------------------- (g) float literal rounding
+def _decimal_text(d: "decimal.Decimal") -> str:
+    text = format(d, "f")
+    return text if "." in text else text + ".0"
+
+
+@st.composite
+def float_literal_texts(draw: st.DrawFn) -> str:
+    """Decimal literals exactly at, just below or just above the midpoint of two float32 values."""
+    bits = draw(st.integers(0x00800000, 0x7F7FFFFE))  # positive normal floats below FLT_MAX
+    a = np.frombuffer(struct.pack("<I", bits), dtype=np.float32)[0]
+    b = np.nextafter(a, np.float32(np.inf), dtype=np.float32)
+    with decimal.localcontext() as ctx:
+        ctx.prec = 200
+        mid = (decimal.Decimal(float(a)) + decimal.Decimal(float(b))) / 2
+        shift = draw(st.sampled_from([0, 1, -1]))
+        mid += shift * mid * decimal.Decimal(10) ** -30
+        return _decimal_text(mid) if draw(st.booleans()) else _decimal_text(decimal.Decimal(float(a)))
+
+
+@FUZZ
+@given(st.lists(float_literal_texts(), min_size=1, max_size=10))
+def test_float_literals_round_like_strtof(texts: list[str]) -> None:
+    """1.6: a float literal is the nearest float32 (correct rounding, no double rounding)."""
+    src = "".join(f"log({t}, \" \", -{t}, \" \", {t} == {t})\n" for t in texts)
+    expected = []
+    for t in texts:
+        v = F32(_libc.strtof(t.encode(), None))
+        expected.append(f"{fmt(v)} {fmt(-v)} 1")
+    lines: list[str] = []
+    vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=1_000_000)
+    try:
+        vm.load(src)
+    finally:
+        vm.close()
+    assert lines == expected, src
+
+
+# ------------------------------------- (h) random well-formed programs
+# Grammar-based generation reaches much deeper into the VM than token soup:
+# the programs always compile, and then must run or stop with a runtime error
+# (type errors, missing functions, budget...), identically from source and
+# from bytecode.
+NAMES = ["a", "b", "t", "f", "s", "self"]
+BUILTIN_CALLS = ["size", "type", "int", "float", "clone", "isnil", "isint", "istable", "math.abs",
+                 "math.sqrt", "math.min", "math.max", "math.floor", "string.length", "string.concat",
+                 "string.sub", "string.tostring", "string.toint", "foreach", "map", "reduce", "filter",
+                 "math.rng.uniform", "neighbors.count", "swarm.create", "stigmergy.create"]
+
+
+def _gen_expr(draw: st.DrawFn, depth: int) -> str:
+    if depth <= 0:
+        return draw(st.one_of(st.sampled_from(NAMES + ["nil", "0", "1", "-3", "2.5", '"x"', '"7"', "({})"]),
+                              st.integers(-100, 100).map(str)))
+    kind = draw(st.integers(0, 9))
+    sub = lambda: _gen_expr(draw, depth - 1)  # noqa: E731
+    if kind <= 2:
+        return f"({sub()} {draw(st.sampled_from(['+', '-', '*', '/', '%', '^', '&', '|', '<<', '>>']))} {sub()})"
+    if kind == 3:
+        return f"({sub()} {draw(st.sampled_from(['==', '!=', '<', '>=', 'and', 'or']))} {sub()})"
+    if kind == 4:
+        return f"{draw(st.sampled_from(BUILTIN_CALLS))}({', '.join(sub() for _ in range(draw(st.integers(0, 3))))})"
+    if kind == 5:
+        return f"({{.k = {sub()}, .2 = {sub()}, .m = function(x) {{ return {sub()} }}}})"
+    if kind == 6:
+        return f"{draw(st.sampled_from(['t', 'a', 'f']))}{draw(st.sampled_from(['.k', '[2]', '.m(1)', '[a]', '(b)']))}"
+    if kind == 7:
+        return f"function(a, b) {{ {_gen_block(draw, depth - 1)} return {sub()} }}"
+    if kind == 8:
+        return f"(-{sub()})"
+    return f"(not {sub()})"
+
+
+def _gen_stmt(draw: st.DrawFn, depth: int) -> str:
+    kind = draw(st.integers(0, 7))
+    e = lambda: _gen_expr(draw, depth)  # noqa: E731
+    if kind <= 2:
+        return f"{draw(st.sampled_from(NAMES[:-1] + ['t.k', 't[a]', 'a.m']))} = {e()}"
+    if kind == 3:
+        return f"if ({e()}) {{ {_gen_block(draw, depth - 1)} }} else {{ {_gen_block(draw, depth - 1)} }}"
+    if kind == 4:
+        return f"for (i = 0, i < {draw(st.integers(0, 4))}, i = i + 1) {{ {_gen_block(draw, depth - 1)} }}"
+    if kind == 5:
+        return f"log({e()})"
+    if kind == 6:
+        return f"foreach({e()}, function(k, v) {{ {_gen_block(draw, depth - 1)} }})"
+    return f"{draw(st.sampled_from(['f', 't.m', 'a.m']))}({e()})"
+
+
+def _gen_block(draw: st.DrawFn, depth: int) -> str:
+    if depth <= 0:
+        return ""
+    return " ".join(_gen_stmt(draw, depth) for _ in range(draw(st.integers(0, 3))))
+
+
+@st.composite
+def programs(draw: st.DrawFn) -> str:
+    head = "a = 1 b = 2 t = {.k = 3} s = \"str\"\nfunction f(x) { return x }\n"
+    body = "\n".join(_gen_stmt(draw, 3) for _ in range(draw(st.integers(1, 8))))
+    return head + body + "\n"
+
+
+@FUZZ
+@given(programs())
+def test_random_programs(src: str) -> None:
+    runs = []
+    for load_bytes in (False, True):
+        lines: list[str] = []
+        vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=200_000, max_depth=200,
+                           memory_limit=64 << 20)
+        err: Optional[str] = None
+        try:
+            vm.load(pybuzz.compiler.compile_source(src) if load_bytes else src)
+        except pybuzz.BuzzRuntimeError as exc:
+            err = exc.message
+        finally:
+            vm.close()
+        runs.append((lines, err))
+    assert runs[0] == runs[1], src

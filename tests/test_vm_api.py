@@ -9,12 +9,12 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import pybuzz
 from pybuzz import _bvm
 from pybuzz.compiler import compile_file, compile_source
 from pybuzz.compiler import opcodes
-
 
 
 def f32(x: float) -> float:
@@ -318,6 +318,35 @@ def test_hook_with_default_arguments(make_vm) -> None:
         vm.call("none")
 
 
+def test_register_argument_checks(make_vm) -> None:
+    vm = make_vm("x = 1")
+    with pytest.raises(TypeError, match="hook 'f' is not callable"):
+        vm.register("f", 3)
+    with pytest.raises(ValueError, match="Buzz names cannot contain NUL characters"):
+        vm.register("a\0b", print)
+    with pytest.raises(TypeError, match="log must be a callable taking one str"):
+        pybuzz.BuzzVM(log="stdout")
+
+
+def test_same_callable_registered_twice_is_one_native(make_vm) -> None:
+    vm = make_vm("function a() { return one() }\nfunction b() { return two() }")
+
+    def hook() -> int:
+        return 5
+
+    vm.register("one", hook)
+    vm.register("two", hook)
+    assert vm.call("a") == 5 and vm.call("b") == 5
+    assert vm.globals["one"].address == vm.globals["two"].address
+
+
+def test_hook_returning_a_table_of_the_vm(make_vm) -> None:
+    vm = make_vm("t = {.n = 1}\nfunction bump() { var u = get() u.n = u.n + 1 return t.n }")
+    vm.register("get", lambda: vm.globals["t"])
+    assert vm.call("bump") == 2
+    assert vm.call("bump") == 3
+
+
 def test_register_before_load_is_visible_to_top_level(make_vm, logs) -> None:
     vm = pybuzz.BuzzVM(log=logs)
     vm.register("answer", lambda: 42)
@@ -548,7 +577,7 @@ def test_budget(make_vm) -> None:
     with pytest.raises(pybuzz.BuzzBudgetError) as info:
         vm.step()
     err = info.value
-    assert err.message.startswith("instruction budget exceeded")
+    assert err.message == "instruction budget exceeded"
     assert (err.file, err.line) == ("<string>", 2)
     assert str(err).startswith("<string>:2:")
     assert vm.call("ok") == 7
@@ -571,8 +600,7 @@ def test_recursion_limit(make_vm) -> None:
                  "function depth(n) { if (n == 0) { return 0 } return 1 + depth(n - 1) }")
     with pytest.raises(pybuzz.BuzzStackError) as info:
         vm.call("r", 0)
-    assert info.value.message.startswith("stack error")
-    assert info.value.line == 1
+    assert str(info.value) == "<string>:1:23: stack error: call depth exceeded"
     assert vm.call("depth", 500) == 500
     vm.max_depth = 50
     assert vm.call("depth", 40) == 40
@@ -587,8 +615,8 @@ def test_memory_cap(make_vm) -> None:
     assert vm.memory_limit == 512 * 1024
     with pytest.raises(pybuzz.BuzzMemoryError) as info:
         vm.call("grow")
-    assert info.value.message.startswith("out of memory")
-    assert info.value.file == "<string>"
+    assert info.value.message == "out of memory: memory limit of 524288 bytes exceeded"
+    assert (info.value.file, info.value.line) == ("<string>", 4)
     vm.gc()
     assert vm.memory_used <= 512 * 1024
     assert vm.call("ok") == 3
@@ -688,6 +716,8 @@ def test_bytecode_round_trip(make_vm) -> None:
 def test_module_is_shared(make_vm) -> None:
     mod = _bvm.BuzzModule(compile_source("x = 1"))
     assert mod.memory > 0
+    assert mod.position(0) == ("<string>", 1, 4)
+    assert mod.position(-1) is None
     vms = [make_vm(mod, robot_id=i) for i in range(3)]
     assert [vm.globals["x"] for vm in vms] == [1, 1, 1]
     with pytest.raises(pybuzz.BuzzBytecodeError):
@@ -838,8 +868,6 @@ def test_env_and_version() -> None:
 
 
 # ----------------------------------------------------- property tests
-from hypothesis import given, settings, strategies as st  # noqa: E402
-
 _keys = st.one_of(st.integers(-2**31, 2**31 - 1),
                   st.text(alphabet=st.characters(blacklist_characters="\0",
                                                  blacklist_categories=("Cs",)), max_size=8))

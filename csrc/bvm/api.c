@@ -196,7 +196,7 @@ int bvm_load(bvm_vm *vm, bvm_module *m) {
   if (vm->centry != 0) return bvmE_raise(vm, BVM_ERR_STATE, "cannot load while running");
   bvm_module_retain(m);
   vm->mod = m;
-  vm->code = m->code;
+  vm->code = m->xcode;
   vm->kstr = (bvm_value *)bvmA_new(vm, sizeof(bvm_value) * (m->nstrings ? m->nstrings : 1));
   vm->gcache = (uint32_t *)bvmA_new(vm, sizeof(uint32_t) * (m->nstrings ? m->nstrings : 1));
   if (vm->kstr == NULL || vm->gcache == NULL) goto fail;

@@ -31,7 +31,9 @@
 #if defined(__GNUC__)
 #define BVM_LIKELY(x) __builtin_expect(!!(x), 1)
 #define BVM_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define BVM_FORCEINLINE inline __attribute__((always_inline))
 #else
+#define BVM_FORCEINLINE inline
 #define BVM_LIKELY(x) (x)
 #define BVM_UNLIKELY(x) (x)
 #endif
@@ -68,9 +70,27 @@ struct bvm_module {
   bvm_value *consts;   /* ready-made int/float values */
   bvm_funcdesc *funcs;
   bvm_hoist *hoist;
-  uint32_t *code;
+  uint32_t *code;       /* the verified instructions */
+  uint32_t *xcode;      /* what the interpreter runs: code with superinstructions */
   char **files;
   bvm_debugent *debug;
+};
+
+/* Superinstructions (internal opcodes after the table of bvm_opcodes.h).
+ * module.c rewrites the first word of common sequences in a copy of the
+ * code (xcode); the following words stay as they were, so a jump into the
+ * middle of a sequence runs the original instructions, and the handler of a
+ * superinstruction falls back to the original first instruction whenever
+ * its fast path does not apply (wrong types, errors).  The word keeps the
+ * original argument bits.  X = LLOAD a; B = LLOAD b | PUSHI k | PUSHK c;
+ * OP = ADD SUB MUL DIV MOD; CMP = EQ NEQ LT LTE GT GTE. */
+enum {
+  BVM_XOP_LLOAD2 = BVM_OP__COUNT, /* LLOAD a; LLOAD b */
+  BVM_XOP_OPST,                   /* OP; LSTORE s */
+  BVM_XOP_OP_L, BVM_XOP_OP_I, BVM_XOP_OP_K,       /* X; B; OP */
+  BVM_XOP_OPST_L, BVM_XOP_OPST_I, BVM_XOP_OPST_K, /* X; B; OP; LSTORE s */
+  BVM_XOP_CJ_L, BVM_XOP_CJ_I, BVM_XOP_CJ_K,       /* X; B; CMP; JUMPZ|JUMPNZ t */
+  BVM_XOP__END
 };
 
 /* --------------------------------------------------------------- VM */
@@ -204,7 +224,26 @@ void bvmH_free(bvm_vm *vm, bvm_table *t);
 int bvmH_checkkey(bvm_vm *vm, bvm_value k);
 /* Entry index of key k (valid key required), -1 if missing. */
 int32_t bvmH_find_slow(const bvm_table *t, bvm_value k);
+/* Hash of a number key by its float32 value g (every pair cmp can find
+ * equal shares it): an integral g in int32 range hashes like that int
+ * (sequential ints fill sequential chains), anything else by its bits. */
 static inline uint32_t bvmH_mixint(uint32_t x) { return x ^ (x >> 15); }
+static inline uint32_t bvmH_numhash(float g) {
+  uint32_t u;
+  if (g >= -2147483648.0f && g < 2147483648.0f && (float)(int32_t)g == g)
+    return bvmH_mixint((uint32_t)(int32_t)g); /* also maps -0.0 to 0 */
+  memcpy(&u, &g, 4);
+  u ^= u >> 16;
+  u *= 0x85EBCA6Bu;
+  u ^= u >> 13;
+  u *= 0xC2B2AE35u;
+  u ^= u >> 16;
+  return u;
+}
+static inline uint32_t bvmH_inthash(int32_t i) {
+  if ((uint32_t)i + 16777216u <= 33554432u) return bvmH_mixint((uint32_t)i); /* exact as float */
+  return bvmH_numhash((float)i);
+}
 static inline int32_t bvmH_find(const bvm_table *t, bvm_value k) {
   int32_t i;
   if (t->count == 0) return -1;
@@ -213,8 +252,8 @@ static inline int32_t bvmH_find(const bvm_table *t, bvm_value k) {
     while (i >= 0 && t->node[i].key != k) i = t->node[i].hnext;
     return i;
   }
-  if (bvmV_isint(k) && !t->hasfloat) { /* only int keys can match */
-    i = t->hidx[bvmH_mixint((uint32_t)bvmV_toint(k)) & t->hmask];
+  if (bvmV_isint(k) && !t->hasfloat) { /* only int keys: exact match */
+    i = t->hidx[bvmH_inthash(bvmV_toint(k)) & t->hmask];
     while (i >= 0 && t->node[i].key != k) i = t->node[i].hnext;
     return i;
   }

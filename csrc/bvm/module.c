@@ -80,6 +80,7 @@ static void module_free(bvm_module *m) {
   free(m->funcs);
   free(m->hoist);
   free(m->code);
+  free(m->xcode);
   if (m->files != NULL) {
     for (i = 0; i < m->nfiles; i++) free(m->files[i]);
     free(m->files);
@@ -255,6 +256,94 @@ static int verify_function(reader *r, const bvm_module *m, uint32_t fi, int32_t 
       }
     }
   }
+  return 0;
+}
+
+/* ------------------------------------------------- superinstructions */
+static int is_arith(uint32_t op) {
+  return op == BVM_OP_ADD || op == BVM_OP_SUB || op == BVM_OP_MUL || op == BVM_OP_DIV ||
+         op == BVM_OP_MOD;
+}
+static int is_cmp(uint32_t op) { return op >= BVM_OP_EQ && op <= BVM_OP_GTE; }
+
+/* Superinstruction starting at word p (before end), its length in *len; 0 if none. */
+static uint32_t xmatch(const uint32_t *c, uint32_t p, uint32_t end, uint32_t x, uint32_t *len) {
+  uint32_t o0 = c[p] & 0xFFu, o1, o2, o3, bk;
+  (void)x;
+  if (p + 1 >= end) return 0;
+  o1 = c[p + 1] & 0xFFu;
+  if (is_arith(o0) && o1 == BVM_OP_LSTORE) {
+    *len = 2;
+    return BVM_XOP_OPST;
+  }
+  if (o0 != BVM_OP_LLOAD) return 0;
+  if (o1 == BVM_OP_LLOAD)
+    bk = 0;
+  else if (o1 == BVM_OP_PUSHI)
+    bk = 1;
+  else if (o1 == BVM_OP_PUSHK)
+    bk = 2;
+  else
+    return 0;
+  o2 = p + 2 < end ? c[p + 2] & 0xFFu : BVM_OP__COUNT;
+  o3 = p + 3 < end ? c[p + 3] & 0xFFu : BVM_OP__COUNT;
+  if (is_arith(o2) && o3 == BVM_OP_LSTORE) {
+    *len = 4;
+    return BVM_XOP_OPST_L + bk;
+  }
+  if (is_cmp(o2) && (o3 == BVM_OP_JUMPZ || o3 == BVM_OP_JUMPNZ)) {
+    *len = 4;
+    return BVM_XOP_CJ_L + bk;
+  }
+  if (is_arith(o2)) {
+    *len = 3;
+    return BVM_XOP_OP_L + bk;
+  }
+  if (bk == 0) {
+    *len = 2;
+    return BVM_XOP_LLOAD2;
+  }
+  return 0;
+}
+
+/* Choose superinstructions by dynamic programming over each function's
+ * straight-line code (fewest dispatches when running sequentially).
+ * Returns 0 or -1 (memory). */
+static int build_xcode(bvm_module *m) {
+  uint32_t fi, *cost, *pick;
+  m->xcode = (uint32_t *)xcalloc(m, m->ncode, sizeof(uint32_t));
+  cost = (uint32_t *)malloc(sizeof(uint32_t) * ((size_t)m->ncode + 1));
+  pick = (uint32_t *)malloc(sizeof(uint32_t) * ((size_t)m->ncode + 1));
+  if (m->xcode == NULL || cost == NULL || pick == NULL) {
+    free(cost);
+    free(pick);
+    return -1;
+  }
+  memcpy(m->xcode, m->code, sizeof(uint32_t) * m->ncode);
+#ifdef BVM_NO_SUPERINSTR
+  m->nfuncs += 0;
+  fi = m->nfuncs;
+#else
+  fi = 0;
+#endif
+  for (; fi < m->nfuncs; fi++) {
+    const bvm_funcdesc *f = &m->funcs[fi];
+    uint32_t p;
+    cost[f->end] = 0;
+    for (p = f->end; p-- > f->start;) {
+      uint32_t len = 1, xop = xmatch(m->code, p, f->end, 0, &len);
+      cost[p] = 1 + cost[p + 1];
+      pick[p] = 0;
+      if (xop != 0 && 1 + cost[p + len] <= cost[p]) {
+        cost[p] = 1 + cost[p + len];
+        pick[p] = xop;
+      }
+    }
+    for (p = f->start; p < f->end; p++)
+      if (pick[p] != 0) m->xcode[p] = (m->code[p] & ~0xFFu) | pick[p];
+  }
+  free(cost);
+  free(pick);
   return 0;
 }
 
@@ -505,6 +594,10 @@ bvm_module *bvm_module_new(const uint8_t *buf, size_t len, char *err, size_t err
   }
   for (i = 0; i < m->nfuncs; i++) {
     if (verify_function(r, m, i, depth, work) < 0) goto bad;
+  }
+  if (build_xcode(m) < 0) {
+    fail(r, "out of memory");
+    goto bad;
   }
   free(order);
   free(depth);

@@ -4,20 +4,19 @@
  * below), insertion order inside a bucket, kept as ten intrusive doubly
  * linked lists threaded through the entries.
  *
- * Key rules:
- *  - int and float keys with the same numeric value are one entry (an
- *    integral float in int32 range hashes like the int); overwriting
- *    replaces the key object and moves the entry to the end of the bucket
- *    of the new key (the bucket rules differ for negative multiples of 10:
- *    -10 is in bucket 0, -10.0 in bucket 6; the reference would even keep
- *    them as two entries, we keep int/float unification);
+ * Key rules (the reference's: two keys are one entry when they fall into
+ * the same iteration bucket and cmp (3.5) finds them equal), with B31 fixed:
+ *  - numbers: an int and a float are one key when they are in the same
+ *    bucket and equal as float32 (t[1] and t[1.0]; also 268435466 and
+ *    268435456.0), but -10 (bucket 0) and -10.0 (bucket 6) are two keys;
+ *    when several entries match (large ints rounding to one float), the
+ *    first in bucket order wins, as the reference's bucket scan does;
+ *    overwriting replaces the key object and moves the entry to the end of
+ *    its bucket;
  *  - string keys and number keys are always distinct (B31 fixed);
- *  - a NaN key is looked up as the first numeric key of bucket 0 (where the
- *    reference's cmp finds it); when there is none it becomes its own entry,
- *    which any later number of bucket 0 that is not otherwise present also
- *    finds (NaN equals every number);
- *  - int/float equality for keys is exact (a float equals an int key only
- *    when it is integral with that value).
+ *  - a NaN key equals every number of bucket 0: it finds the first numeric
+ *    key of bucket 0, or becomes its own entry, which later numbers of
+ *    bucket 0 then find.
  */
 #include <math.h>
 #include <string.h>
@@ -43,46 +42,18 @@ uint32_t bvmH_bucket(bvm_value k) {
 }
 
 
+/* Numbers hash by their float32 value, so every pair that cmp can find
+ * equal (int vs float compares as float32) shares a chain. */
 static inline uint32_t keyhash(bvm_value k) {
-  if (bvmV_isint(k)) return bvmH_mixint((uint32_t)bvmV_toint(k));
   if (bvmV_isstring(k)) return bvmS_of(k)->hash;
-  {
-    float f = bvmV_tofloat(k);
-    if (f >= -2147483648.0f && f < 2147483648.0f) {
-      int32_t i = (int32_t)f;
-      if ((float)i == f) return bvmH_mixint((uint32_t)i);
-    }
-    {
-      uint32_t u = (uint32_t)(k >> 32);
-      u ^= u >> 16;
-      u *= 0x85EBCA6Bu;
-      u ^= u >> 13;
-      return u;
-    }
-  }
+  if (bvmV_isint(k)) return bvmH_inthash(bvmV_toint(k));
+  return bvmH_numhash(bvmV_tofloat(k));
 }
 
-/* Exact key equality (see the header comment). */
-static inline int keyeq(bvm_value s, bvm_value k) {
-  unsigned ts, tk;
-  if (s == k) return 1;
-  ts = bvmV_tag(s);
-  tk = bvmV_tag(k);
-  if (ts == BVMV_TFLOAT) {
-    float f = bvmV_tofloat(s);
-    if (tk == BVMV_TFLOAT) return f == bvmV_tofloat(k);
-    if (tk == BVMV_TINT) {
-      int32_t i = bvmV_toint(k);
-      return f >= -2147483648.0f && f < 2147483648.0f && (int32_t)f == i && (float)(int32_t)f == f;
-    }
-    return 0;
-  }
-  if (tk == BVMV_TFLOAT && ts == BVMV_TINT) {
-    float f = bvmV_tofloat(k);
-    int32_t i = bvmV_toint(s);
-    return f >= -2147483648.0f && f < 2147483648.0f && (int32_t)f == i && (float)(int32_t)f == f;
-  }
-  return 0;
+/* Numeric equality of cmp (3.5): ints exactly, otherwise as float32. */
+static inline int numeq(bvm_value a, bvm_value b) {
+  if (bvmV_isint(a) && bvmV_isint(b)) return a == b;
+  return bvmV_numf(a) == bvmV_numf(b);
 }
 
 static inline int isnankey(bvm_value k) { return bvmV_isfloat(k) && isnan(bvmV_tofloat(k)); }
@@ -138,16 +109,40 @@ static int32_t nanfind(const bvm_table *t) {
 }
 
 int32_t bvmH_find_slow(const bvm_table *t, bvm_value k) {
-  int32_t i;
+  int32_t i, first = -1;
+  uint32_t b;
+  int several = 0;
   if (t->count == 0) return -1;
-  if (BVM_UNLIKELY(bvmV_isfloat(k)) && isnan(bvmV_tofloat(k))) return nanfind(t);
-  i = t->hidx[keyhash(k) & t->hmask];
-  while (i >= 0) {
-    if (keyeq(t->node[i].key, k)) return i;
-    i = t->node[i].hnext;
+  if (bvmV_isstring(k)) {
+    i = t->hidx[bvmS_of(k)->hash & t->hmask];
+    while (i >= 0 && t->node[i].key != k) i = t->node[i].hnext;
+    return i;
   }
-  if (BVM_UNLIKELY(t->nannode >= 0) && bvmV_isnum(k) && bvmH_bucket(k) == 0) return t->nannode;
-  return -1;
+  if (BVM_UNLIKELY(bvmV_isfloat(k)) && isnan(bvmV_tofloat(k))) return nanfind(t);
+  b = bvmH_bucket(k);
+  for (i = t->hidx[keyhash(k) & t->hmask]; i >= 0; i = t->node[i].hnext) {
+    const bvm_tnode *n = &t->node[i];
+    if (n->bucket == b && !bvmV_isstring(n->key) && numeq(n->key, k)) {
+      if (n->key == k && !t->hasfloat) return i; /* ints only: the match is unique */
+      if (first < 0)
+        first = i;
+      else
+        several = 1;
+    }
+  }
+  if (BVM_UNLIKELY(t->nannode >= 0) && b == 0) {
+    if (first < 0)
+      first = t->nannode;
+    else
+      several = 1;
+  }
+  if (!several) return first;
+  /* rare: several entries compare equal; the first in bucket order wins */
+  for (i = t->bhead[b]; i >= 0; i = t->node[i].onext) {
+    const bvm_tnode *n = &t->node[i];
+    if (i == t->nannode || (!bvmV_isstring(n->key) && numeq(n->key, k))) return i;
+  }
+  return first;
 }
 
 static void chain_insert(bvm_table *t, int32_t i) {
@@ -256,15 +251,10 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
         chain_insert(t, i);
       }
     } else if (!isnankey(k) && n->key != k) {
-      /* the new key object replaces the old one (3.7) */
-      uint32_t nb = bvmH_bucket(k);
+      /* the new key object replaces the old one (3.7); same bucket and same
+       * float32 value, hence same chain */
       n->key = k;
       if (bvmV_isfloat(k)) t->hasfloat = 1;
-      if (nb != n->bucket) { /* e.g. -10 (bucket 0) replacing -10.0 (bucket 6) */
-        order_unlink(t, i);
-        n->bucket = nb;
-        order_append(t, i);
-      }
     }
     n->val = v;
     bvmH_touch(t, i);

@@ -157,7 +157,11 @@ void bvmV_poproots(bvm_vm *vm, int64_t idx) {
 
 /* Call a native closure: callee at stack[fidx], argc args above it. */
 static int call_native(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, int argc) {
-  bvm_native_entry *ne = &vm->natives[cl->idx];
+  /* copy the entry: the native list may grow while the native runs */
+  uint32_t nidx = cl->idx;
+  bvm_native_fn fn = vm->natives[nidx].fn;
+  void *ud = vm->natives[nidx].ud;
+  bvm_value self = cl->self;
   bvm_value small[16], *argv = small, ret = BVMV_NIL;
   size_t big = 0;
   int rc;
@@ -170,12 +174,13 @@ static int call_native(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, int arg
   if (argc > 0) memcpy(argv, vm->stack + fidx + 1, sizeof(bvm_value) * (size_t)argc);
   vm->top = fidx + 1 + (uint32_t)argc;
   vm->depth++;
-  rc = ne->fn(vm, ne->ud, cl->self, argc, argv, &ret);
+  rc = fn(vm, ud, self, argc, argv, &ret);
   vm->depth--;
   if (big) bvmA_free(vm, argv, big);
   if (rc != BVM_OK || vm->err_code != BVM_OK) {
     if (vm->err_code == BVM_OK)
-      bvmE_raise(vm, BVM_ERR_HOST, "native function '%s' failed (code %d)", ne->name->data, rc);
+      bvmE_raise(vm, BVM_ERR_HOST, "native function '%s' failed (code %d)",
+                 vm->natives[nidx].name->data, rc);
     vm->top = fidx;
     return (int)vm->err_code;
   }
@@ -239,6 +244,68 @@ int bvmV_call(bvm_vm *vm, uint32_t fidx, int argc) {
 
 /* ------------------------------------------------------------- loop */
 
+/* Fast arithmetic for superinstructions: 1 and *r on success, 0 when the
+ * original instruction must run (non-numbers, integer division by zero). */
+static BVM_FORCEINLINE int arith_fast(uint32_t op, bvm_value a, bvm_value b, bvm_value *r) {
+  if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {
+    int32_t i = bvmV_toint(a), j = bvmV_toint(b), q;
+    switch (op) {
+      case BVM_OP_ADD: *r = a + b - BVMV_TINT; return 1;
+      case BVM_OP_SUB: *r = a - b + BVMV_TINT; return 1;
+      case BVM_OP_MUL: *r = bvmV_mkint((int32_t)((uint32_t)i * (uint32_t)j)); return 1;
+      case BVM_OP_DIV:
+        if (j == 0) return 0;
+        *r = bvmV_mkint((i == (-2147483647 - 1) && j == -1) ? i : i / j);
+        return 1;
+      default: /* MOD */
+        if (j == 0) return 0;
+        if (j == -1)
+          q = 0;
+        else {
+          q = i % j;
+          if (q < 0) q = (int32_t)((uint32_t)q + (uint32_t)j);
+        }
+        *r = bvmV_mkint(q);
+        return 1;
+    }
+  }
+  if (bvmV_isnum(a) && bvmV_isnum(b)) {
+    float x = bvmV_numf(a), y = bvmV_numf(b), q;
+    switch (op) {
+      case BVM_OP_ADD: q = x + y; break;
+      case BVM_OP_SUB: q = x - y; break;
+      case BVM_OP_MUL: q = x * y; break;
+      case BVM_OP_DIV: q = x / y; break;
+      default:
+        q = fmodf(x, y);
+        if (q < 0) q += y;
+        break;
+    }
+    *r = bvmV_mkfloat(q);
+    return 1;
+  }
+  return 0;
+}
+
+/* Result (0/1) of comparison op on a and b (never fails). */
+static BVM_FORCEINLINE int cmp_res(uint32_t op, bvm_value a, bvm_value b) {
+  int r;
+  if (BVM_LIKELY(bvmV_isint(a) && bvmV_isint(b))) {
+    int32_t i = bvmV_toint(a), j = bvmV_toint(b);
+    r = i < j ? -1 : (i > j);
+  } else {
+    r = bvmV_compare(a, b);
+  }
+  switch (op) {
+    case BVM_OP_EQ: return r == 0;
+    case BVM_OP_NEQ: return r != 0;
+    case BVM_OP_LT: return r == -1;
+    case BVM_OP_LTE: return r == -1 || r == 0;
+    case BVM_OP_GT: return r == 1;
+    default: return r == 0 || r == 1; /* GTE */
+  }
+}
+
 #define BVM_INT_MIN (-2147483647 - 1)
 
 #if defined(__GNUC__) && !defined(BVM_NO_COMPUTED_GOTO)
@@ -257,6 +324,8 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
   const uint32_t *seg = pc;
   bvm_value *base = vm->stack + fr->base;
   bvm_value *sp = vm->stack + vm->top;
+  /* original words of the verified code, for superinstruction operands */
+  const ptrdiff_t odelta = m->code - code;
   uint32_t w;
   int rc = BVM_OK;
 
@@ -300,24 +369,40 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
   } while (0)
 
 #ifdef BVM_USE_CGOTO
-  static const void *const labels[BVM_OP__COUNT] = {
+  static const void *const labels[BVM_XOP__END] = {
 #define BVM_OP_LABEL(name, arg, pop, push) &&L_##name,
       BVM_OPCODES(BVM_OP_LABEL)
 #undef BVM_OP_LABEL
+      &&L_XOP_LLOAD2, &&L_XOP_OPST, &&L_XOP_OP_L, &&L_XOP_OP_I, &&L_XOP_OP_K, &&L_XOP_OPST_L,
+      &&L_XOP_OPST_I, &&L_XOP_OPST_K, &&L_XOP_CJ_L, &&L_XOP_CJ_I, &&L_XOP_CJ_K,
   };
 #define CASE(name) L_##name:
+#define XCASE(name) L_XOP_##name:
 #define NEXT              \
   do {                    \
     w = *pc++;            \
     goto *labels[w & 0xFFu]; \
   } while (0)
+/* run the original instruction of the current word instead */
+#define ORIGINAL()           \
+  do {                       \
+    w = pc[odelta - 1];      \
+    goto *labels[w & 0xFFu]; \
+  } while (0)
   NEXT;
 #else
 #define CASE(name) case BVM_OP_##name:
+#define XCASE(name) case BVM_XOP_##name:
 #define NEXT goto dispatch
+#define ORIGINAL()      \
+  do {                  \
+    w = pc[odelta - 1]; \
+    goto redispatch;    \
+  } while (0)
 dispatch:
   w = *pc++;
-  switch ((bvm_opcode)(w & 0xFFu)) {
+redispatch:
+  switch (w & 0xFFu) {
 #endif
 
   CASE(NOP) { NEXT; }
@@ -716,6 +801,68 @@ dispatch:
     if (bvmV_truthy(c)) DO_JUMP(ARG());
     NEXT;
   }
+
+  /* ------------------------------------------- superinstructions */
+#define OW(i) (pc[odelta + (i)]) /* original word i after the current one */
+#define XOPERAND_L() base[OW(0) >> 8]
+#define XOPERAND_I() bvmV_mkint((int32_t)OW(0) >> 8)
+#define XOPERAND_K() consts[OW(0) >> 8]
+  XCASE(LLOAD2) {
+    bvm_value a = base[ARG()], b = base[OW(0) >> 8];
+    if (BVM_UNLIKELY(a == BVMV_ABSENT || b == BVMV_ABSENT)) ORIGINAL();
+    sp[0] = a;
+    sp[1] = b;
+    sp += 2;
+    pc += 1;
+    NEXT;
+  }
+  XCASE(OPST) {
+    bvm_value r;
+    if (BVM_UNLIKELY(!arith_fast(OW(-1) & 0xFFu, sp[-2], sp[-1], &r))) ORIGINAL();
+    base[OW(0) >> 8] = r;
+    sp -= 2;
+    pc += 1;
+    NEXT;
+  }
+#define XOP(KIND)                                                              \
+  {                                                                            \
+    bvm_value r;                                                               \
+    if (BVM_UNLIKELY(!arith_fast(OW(1) & 0xFFu, base[ARG()], XOPERAND_##KIND(), &r))) \
+      ORIGINAL();                                                              \
+    *sp++ = r;                                                                 \
+    pc += 2;                                                                   \
+    NEXT;                                                                      \
+  }
+  XCASE(OP_L) XOP(L)
+  XCASE(OP_I) XOP(I)
+  XCASE(OP_K) XOP(K)
+#define XOPST(KIND)                                                            \
+  {                                                                            \
+    bvm_value r;                                                               \
+    if (BVM_UNLIKELY(!arith_fast(OW(1) & 0xFFu, base[ARG()], XOPERAND_##KIND(), &r))) \
+      ORIGINAL();                                                              \
+    base[OW(2) >> 8] = r;                                                      \
+    pc += 3;                                                                   \
+    NEXT;                                                                      \
+  }
+  XCASE(OPST_L) XOPST(L)
+  XCASE(OPST_I) XOPST(I)
+  XCASE(OPST_K) XOPST(K)
+#define XCJ(KIND)                                                              \
+  {                                                                            \
+    bvm_value a = base[ARG()], b = XOPERAND_##KIND();                          \
+    uint32_t jw;                                                               \
+    int res;                                                                   \
+    if (BVM_UNLIKELY(a == BVMV_ABSENT || b == BVMV_ABSENT)) ORIGINAL();        \
+    res = cmp_res(OW(1) & 0xFFu, a, b);                                        \
+    jw = OW(2);                                                                \
+    pc += 3;                                                                   \
+    if (((jw & 0xFFu) == BVM_OP_JUMPZ) ? !res : res) DO_JUMP(jw >> 8);         \
+    NEXT;                                                                      \
+  }
+  XCASE(CJ_L) XCJ(L)
+  XCASE(CJ_I) XCJ(I)
+  XCASE(CJ_K) XCJ(K)
 #ifndef BVM_USE_CGOTO
   default:
     RAISE(BVM_ERR_INSTR, "opcode %u", w & 0xFFu);

@@ -23,6 +23,8 @@ _LAZY = {
     "BuzzVM": ("pybuzz._bvm", "BuzzVM"),
     "BuzzTable": ("pybuzz._bvm", "BuzzTable"),
     "BuzzClosure": ("pybuzz._bvm", "BuzzClosure"),
+    "CommHub": ("pybuzz.hub", "CommHub"),
+    "ChannelModel": ("pybuzz.hub", "ChannelModel"),
     "compile_source": ("pybuzz.compiler", "compile_source"),
     "compile_file": ("pybuzz.compiler", "compile_file"),
 }

@@ -173,10 +173,10 @@ cdef int _hook_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
     cdef object result
     cdef object fn = h.fn
     cdef int i
-    if argc < h.nmin or (h.nmax >= 0 and argc > h.nmax):
-        text = f"{_count_text(h.nmin, h.nmax)}, got {argc}".encode("utf-8")
-        return bvm_raise(vm, BVM_ERR_LNUM, "%s", <const char *>text)
     try:
+        if argc < h.nmin or (h.nmax >= 0 and argc > h.nmax):
+            text = f"{_count_text(h.nmin, h.nmax)}, got {argc}".encode("utf-8")
+            return bvm_raise(vm, BVM_ERR_LNUM, "%s", <const char *>text)
         if argc == 0:
             result = fn()
         elif argc == 1:
@@ -192,8 +192,8 @@ cdef int _hook_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
         else:
             ret[0] = owner._from_py(result)
         if bvm_get_state(vm) == BVM_STATE_ERROR:
-            # a nested call failed and the hook swallowed the exception: the
-            # VM cannot continue that execution, so the error propagates.
+            # an error is still pending (the wrapper clears the ones it
+            # raises): it must not be lost, so the call fails with it.
             return bvm_error_code(vm)
         return BVM_OK
     except BaseException as exc:

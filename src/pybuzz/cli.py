@@ -98,8 +98,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     script: str = args.script
     name = _bo_name(script)
     data = _read_script(script, _include_path(args))
-    vm = BuzzVM(robot_id=args.robot_id, budget=args.budget, max_depth=args.max_depth,
-                seed=args.seed)
+    try:
+        vm = BuzzVM(robot_id=args.robot_id, budget=args.budget, max_depth=args.max_depth,
+                    seed=args.seed)
+    except ValueError as exc:
+        raise CliError(str(exc)) from exc
     try:
         vm.load(data)
     except BuzzBytecodeError as exc:

@@ -148,6 +148,27 @@ def test_case(case: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
         assert exc.col == case.err.col, f"error reported at {exc.position}"
 
 
+@pytest.mark.parametrize("case", RUN_CASES, ids=[c.name for c in RUN_CASES])
+def test_case_from_bytecode(case: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Compiling is deterministic and the bytecode alone reproduces the case."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("BUZZ_INCLUDE_PATH", raising=False)
+    bytecode = pybuzz.compiler.compile_file(str(case.source))
+    assert pybuzz.compiler.compile_file(str(case.source)) == bytecode
+    lines: list[str] = []
+    vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=BUDGET)
+    try:
+        if case.err is None:
+            vm.load(bytecode)
+        else:
+            with pytest.raises(pybuzz.BuzzRuntimeError) as info:
+                vm.load(bytecode)
+            assert case.err.matches(info.value.message)
+    finally:
+        vm.close()
+    assert _joined(lines) == case.out
+
+
 @pytest.mark.parametrize("case", COMPILE_ERROR_CASES, ids=[c.name for c in COMPILE_ERROR_CASES])
 def test_compile_error(case: Case, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
@@ -268,6 +289,61 @@ def test_runtime_error_classes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
         case = next(c for c in CASES if c.name == name)
         _, exc = _run(case)
         assert isinstance(exc, cls), f"{name}: {type(exc).__name__}"
+
+
+def test_native_closures_registered_once_b37(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """B37: methods of tables built by natives are registered once (stable [c-closure @N])."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _load_source(
+        "log(neighbors.kin().count)\nlog(neighbors.kin().count)\n"
+        "log(swarm.create(1).join)\nlog(swarm.create(2).join)\n"
+        "log(stigmergy.create(1).put)\nlog(stigmergy.create(2).put)\n", tmp_path)
+    assert exc is None, exc
+    assert lines[0] == lines[1] and lines[2] == lines[3] and lines[4] == lines[5], lines
+    assert all(re.fullmatch(r"\[c-closure @\d+\]", line) for line in lines), lines
+
+
+@pytest.mark.parametrize("value", [
+    "stigmergy.create(1)",                                   # holds a userdata (6.4)
+    "io.fopen(\"h.txt\", \"w\").handle",                     # userdata
+    "mk(1)",                                                 # closure with a captured local
+])
+@pytest.mark.parametrize("sink", ["neighbors.broadcast(\"topic\", V)", "stigmergy.create(9).put(\"k\", V)"])
+def test_unserialisable_values_are_rejected_b29(value: str, sink: str, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """B29: broadcasting or putting a value that cannot be sent is a runtime error."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _load_source(
+        "function mk(a) { return function() { return a } }\n"
+        'log("before")\n' + sink.replace("V", value) + '\nlog("after")\n', tmp_path)
+    assert lines == ["before"], lines
+    assert isinstance(exc, pybuzz.BuzzRuntimeError), exc
+
+
+def test_serialisable_values_are_accepted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _load_source(
+        "function named() { return 1 }\n"
+        'neighbors.broadcast("t", {.a = 1, .b = {.c = "x", .d = 2.5}, .f = named, .g = function() { return 2 }})\n'
+        'stigmergy.create(3).put("k", {.n = nil, .s = "s"})\n'
+        'log("ok")\n', tmp_path)
+    assert exc is None, exc
+    assert lines == ["ok"]
+
+
+def test_stigmergy_map_unusual_keys_b46(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """B46: entries with a nil/table key are skipped by v.map, or raise the key error."""
+    monkeypatch.chdir(tmp_path)
+    lines, exc = _load_source(
+        "v = stigmergy.create(4)\n"
+        'v.put("a", 1)\nv.put({}, 2)\n'
+        "m = v.map(function(k, x, w) { return x * 10 })\n"
+        'log(size(m), " ", m.a)\n', tmp_path)
+    if exc is None:
+        assert lines == ["1 10"]
+    else:
+        assert isinstance(exc, pybuzz.BuzzRuntimeError)
+        assert exc.message == "type mismatch: a table value can't be used as table key"
 
 
 # ------------------------------------------------- includes of user files (1.9)

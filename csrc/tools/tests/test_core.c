@@ -136,15 +136,16 @@ static uint32_t rnd(void) {
 }
 static int model_eq(bvm_value a, bvm_value b) {
   if (bvm_typeof(a) == BVM_TSTRING || bvm_typeof(b) == BVM_TSTRING) return a == b;
+  if (bvm_typeof(a) == BVM_TINT && bvm_typeof(b) == BVM_TINT) return bvm_int_of(a) == bvm_int_of(b);
   {
-    double x = bvm_typeof(a) == BVM_TINT ? bvm_int_of(a) : bvm_float_of(a);
-    double y = bvm_typeof(b) == BVM_TINT ? bvm_int_of(b) : bvm_float_of(b);
+    float x = bvm_typeof(a) == BVM_TINT ? (float)bvm_int_of(a) : bvm_float_of(a);
+    float y = bvm_typeof(b) == BVM_TINT ? (float)bvm_int_of(b) : bvm_float_of(b);
     return x == y;
   }
 }
 static void test_table_model(void) {
   bvm_vm *vm = bvm_new(1);
-  static kv model[10][400];
+  static kv model[10][800];
   int mn[10] = {0}, round, ok = 1;
   bvm_value t = bvm_table_new(vm), strs[20];
   int32_t ref = bvm_ref(vm, t);
@@ -159,8 +160,11 @@ static void test_table_model(void) {
     uint32_t r = rnd() % 100, b;
     bvm_value k, v;
     int j, found = -1;
-    if (r < 40)
+    if (r < 35)
       k = bvm_int((int32_t)(rnd() % 61) - 30);
+    else if (r < 40) /* large ints: several round to one float32 */
+      k = (rnd() & 1) ? bvm_int(268435456 + (int32_t)(rnd() % 300))
+                      : bvm_float(268435456.0f + (float)(rnd() % 3) * 32.0f);
     else if (r < 60)
       k = bvm_float((float)((int)(rnd() % 61) - 30) / ((rnd() & 1) ? 1.0f : 4.0f));
     else
@@ -169,18 +173,12 @@ static void test_table_model(void) {
     b = bvm_typeof(k) == BVM_TSTRING ? bvm_string_id(k) % 10
         : bvm_typeof(k) == BVM_TINT  ? ((uint32_t)(bvm_int_of(k) % 10)) % 10
                                      : ((uint32_t)(int64_t)bvm_float_of(k)) % 10;
-    { /* int/float unification: the equal key may sit in another bucket (-10 / -10.0) */
-      uint32_t ob;
-      for (ob = 0; ob < 10; ob++) {
-        found = -1;
-        for (j = 0; j < mn[ob]; j++)
-          if (model_eq(model[ob][j].k, k)) found = j;
-        if (found >= 0) {
-          memmove(&model[ob][found], &model[ob][found + 1],
-                  sizeof(kv) * (size_t)(mn[ob] - found - 1));
-          mn[ob]--;
-        }
-      }
+    /* the reference: scan the key's bucket, the first cmp-equal entry */
+    for (j = 0; j < mn[b] && found < 0; j++)
+      if (model_eq(model[b][j].k, k)) found = j;
+    if (found >= 0) {
+      memmove(&model[b][found], &model[b][found + 1], sizeof(kv) * (size_t)(mn[b] - found - 1));
+      mn[b]--;
     }
     if (v != bvm_nil()) {
       model[b][mn[b]].k = k;
@@ -189,8 +187,8 @@ static void test_table_model(void) {
     }
     if (bvm_table_put(vm, t, k, v) != 0) ok = 0;
     if (round % 97 == 0 || round == 19999) {
-      bvm_value ks[400], vs[400];
-      uint32_t n = bvm_table_entries(t, ks, vs, 400), p = 0;
+      bvm_value ks[800], vs[800];
+      uint32_t n = bvm_table_entries(t, ks, vs, 800), p = 0;
       for (b = 0; b < 10; b++)
         for (j = 0; j < mn[b]; j++, p++)
           if (p >= n || ks[p] != model[b][j].k || vs[p] != model[b][j].v) ok = 0;

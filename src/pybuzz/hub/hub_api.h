@@ -43,7 +43,9 @@
   X(float, bvm_float_of, (bvm_value))                                                     \
   X(const char *, bvm_string_data, (bvm_value, size_t *))                                 \
   X(int, bvm_register, (bvm_vm *, const char *, bvm_native_fn, void *))                   \
-  X(int, bvm_raise, (bvm_vm *, bvm_error, const char *, ...))
+  X(int, bvm_raise, (bvm_vm *, bvm_error, const char *, ...))                             \
+  X(size_t, bvm_memory_used, (const bvm_vm *))                                            \
+  X(void, bvm_gc, (bvm_vm *))
 
 typedef struct {
 #define HUB_API_FIELD(ret, name, args) ret(*name) args;
@@ -97,5 +99,7 @@ static int hub_api_complete(void) {
 #define bvm_string_data (hub_api.bvm_string_data)
 #define bvm_register (hub_api.bvm_register)
 #define bvm_raise (hub_api.bvm_raise)
+#define bvm_memory_used (hub_api.bvm_memory_used)
+#define bvm_gc (hub_api.bvm_gc)
 
 #endif /* PYBUZZ_HUB_API_H */

@@ -1,0 +1,630 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+"""C-level fast path of :class:`pybuzz.hub.CommHub`.
+
+:class:`HubLoop` runs one control step of every robot of the hub in one
+C loop (reference 6.6): for each robot, in hub order,
+
+1. reset ``neighbors.poses`` and add every robot in range (with its distance,
+   azimuth and elevation, already computed by the geometry/channel layer);
+2. push the messages delivered to it this step (each sender's messages in
+   the order they were collected, senders in increasing id order);
+3. ``bvm_process_in`` (listeners run, stigmergy and membership update);
+4. the ``pose`` global (host sensor table, reference 7.4);
+5. ``step()``;
+6. ``bvm_process_out`` (swarm-list timer);
+7. collect the outgoing queue into this step's :class:`Outbox` within the
+   per-robot packet budget.
+
+Messages are copied once per sender per step into the :class:`Outbox`; a
+later step fans them out to the receivers chosen at send time (the plan
+attached with :meth:`Outbox.plan`).
+
+The VM functions are reached through the addresses exported by
+``pybuzz._bvm`` (see ``hub_api.h``), so the hub drives the very same VM code
+as :class:`pybuzz.BuzzVM`.
+"""
+cimport cython
+from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
+from libc.stdlib cimport malloc, realloc, free
+from libc.string cimport memcpy
+from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
+
+from pybuzz.cbvm cimport *
+from pybuzz._bvm cimport BuzzVM
+
+import ctypes
+
+import numpy as np
+
+import pybuzz._bvm as _bvm_module
+
+cdef extern from "hub_api.h":
+    const char *hub_api_names[]
+    size_t HUB_API_COUNT
+    void hub_api_set(size_t i, void *addr)
+    int hub_api_complete()
+
+
+def _bind_api():
+    """Fill the table of VM entry points from the loaded ``pybuzz._bvm``."""
+    cdef size_t i
+    cdef size_t addr
+    lib = ctypes.CDLL(_bvm_module.__file__)
+    for i in range(HUB_API_COUNT):
+        name = hub_api_names[i].decode("ascii")
+        try:
+            fn = getattr(lib, name)
+        except AttributeError:
+            raise ImportError(f"pybuzz._bvm does not export {name}; "
+                              "pybuzz.hub needs the VM's C symbols") from None
+        addr = <size_t>ctypes.cast(fn, ctypes.c_void_p).value
+        hub_api_set(i, <void *>addr)
+    if not hub_api_complete():
+        raise ImportError("pybuzz.hub: incomplete VM API table")
+
+
+_bind_api()
+
+# stages reported with errors
+STAGE_NEIGHBORS = "neighbors"
+STAGE_MESSAGES = "messages"
+STAGE_PROCESS_IN = "process_in"
+STAGE_POSE = "pose"
+STAGE_STEP = "step"
+STAGE_PROCESS_OUT = "process_out"
+STAGE_COLLECT = "collect"
+
+
+cdef inline double _now() noexcept nogil:
+    cdef timespec ts
+    clock_gettime(CLOCK_MONOTONIC, &ts)
+    return <double>ts.tv_sec + 1e-9 * <double>ts.tv_nsec
+
+
+# ------------------------------------------------------------ recorders
+cdef object _snapshot(BuzzVM owner, bvm_value v, int depth):
+    """A Python copy of a Buzz value (tables become dicts, recursively)."""
+    cdef bvm_type t = bvm_typeof(v)
+    cdef size_t n = 0
+    cdef const char *s
+    cdef uint32_t cnt, i
+    cdef bvm_value *keys
+    cdef bvm_value *vals
+    if t == BVM_TINT:
+        return bvm_int_of(v)
+    if t == BVM_TFLOAT:
+        return <double>bvm_float_of(v)
+    if t == BVM_TNIL:
+        return None
+    if t == BVM_TSTRING:
+        s = bvm_string_data(v, &n)
+        return s[:n].decode("utf-8", "surrogateescape")
+    if t == BVM_TTABLE and depth < 32:
+        cnt = bvm_table_size(v)
+        out = {}
+        if cnt == 0:
+            return out
+        keys = <bvm_value *>malloc(2 * cnt * sizeof(bvm_value))
+        if keys == NULL:
+            raise MemoryError()
+        vals = keys + cnt
+        try:
+            cnt = bvm_table_entries(v, keys, vals, cnt)
+            for i in range(cnt):
+                out[_snapshot(owner, keys[i], depth + 1)] = _snapshot(owner, vals[i], depth + 1)
+        finally:
+            free(keys)
+        return out
+    return owner._to_py(v)
+
+
+@cython.final
+cdef class Recorder:
+    """Records the calls a robot's script makes to hub hooks during a step.
+
+    ``calls`` is the list of ``(hook name, args tuple)`` of the current step,
+    in call order; arguments are snapshots (tables become dicts).
+    """
+    cdef public list calls
+    cdef BuzzVM vm
+    cdef list _hooks
+
+    def __cinit__(self, BuzzVM vm):
+        self.vm = vm
+        self.calls = []
+        self._hooks = []
+
+    def register(self, name):
+        """Register ``name`` in the VM as a recording native (VM must be loaded)."""
+        cdef _RecHook h = _RecHook.__new__(_RecHook)
+        cdef int rc
+        h.rec = self
+        h.name = str(name)
+        self._hooks.append(h)
+        cname = h.name.encode("utf-8")
+        if self.vm.vm == NULL or bvm_module_of(self.vm.vm) == NULL:
+            raise RuntimeError("Recorder.register needs a loaded VM")
+        rc = bvm_register(self.vm.vm, cname, _rec_cb, <void *>h)
+        if rc != BVM_OK:
+            self.vm._raise_error()
+
+
+@cython.final
+cdef class _RecHook:
+    cdef Recorder rec
+    cdef str name
+
+
+cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
+                 const bvm_value *argv, bvm_value *ret) noexcept:
+    cdef _RecHook h = <_RecHook>ud
+    cdef int i
+    try:
+        args = tuple([_snapshot(h.rec.vm, argv[i], 0) for i in range(argc)])
+        h.rec.calls.append((h.name, args))
+        ret[0] = bvm_nil()
+        return BVM_OK
+    except BaseException as exc:
+        text = (type(exc).__name__ + ": " + str(exc)).encode("utf-8", "replace").replace(b"\0", b"?")
+        return bvm_raise(vm, BVM_ERR_HOST, "%s", <const char *>text)
+
+
+# --------------------------------------------------------------- outbox
+@cython.final
+cdef class Outbox:
+    """The messages collected in one step: per sender row, its messages.
+
+    Row ``r`` is the robot at hub slot ``r`` when the step ran (``ids[r]``).
+    Message ``m`` is ``data[moff[m]:moff[m+1]]``; sender row ``r`` owns
+    messages ``mptr[r] .. mptr[r+1]-1`` in collection (priority) order.
+    """
+    cdef readonly int nrows
+    cdef uint16_t *ids
+    cdef int64_t *mptr
+    cdef int64_t *moff
+    cdef uint8_t *data
+    cdef int64_t nmsg, capmsg
+    cdef int64_t nbytes, capbytes
+    # delivery plan (receiver-major adjacency of the send step)
+    cdef readonly object plan_ptr
+    cdef readonly object plan_src
+    cdef readonly object plan_keep
+    cdef public int64_t deliver_at
+
+    def __cinit__(self, int nrows):
+        self.nrows = nrows
+        self.ids = <uint16_t *>malloc((nrows + 1) * sizeof(uint16_t))
+        self.mptr = <int64_t *>malloc((nrows + 1) * sizeof(int64_t))
+        self.capmsg = 64
+        self.moff = <int64_t *>malloc((self.capmsg + 1) * sizeof(int64_t))
+        self.capbytes = 1024
+        self.data = <uint8_t *>malloc(self.capbytes)
+        if self.ids == NULL or self.mptr == NULL or self.moff == NULL or self.data == NULL:
+            raise MemoryError()
+        self.nmsg = 0
+        self.nbytes = 0
+        self.moff[0] = 0
+        self.mptr[0] = 0
+        self.deliver_at = -1
+
+    def __dealloc__(self):
+        free(self.ids)
+        free(self.mptr)
+        free(self.moff)
+        free(self.data)
+
+    cdef int _append(self, const uint8_t *msg, size_t n) except -1:
+        cdef int64_t need = self.nbytes + <int64_t>n
+        cdef int64_t cap
+        cdef void *p
+        if need > self.capbytes:
+            cap = self.capbytes * 2
+            while cap < need:
+                cap *= 2
+            p = realloc(self.data, cap)
+            if p == NULL:
+                raise MemoryError()
+            self.data = <uint8_t *>p
+            self.capbytes = cap
+        if self.nmsg + 1 > self.capmsg:
+            cap = self.capmsg * 2
+            p = realloc(self.moff, (cap + 1) * sizeof(int64_t))
+            if p == NULL:
+                raise MemoryError()
+            self.moff = <int64_t *>p
+            self.capmsg = cap
+        if n > 0:
+            memcpy(self.data + self.nbytes, msg, n)
+        self.nbytes = need
+        self.nmsg += 1
+        self.moff[self.nmsg] = self.nbytes
+        return 0
+
+    @property
+    def total_messages(self):
+        return self.nmsg
+
+    @property
+    def total_bytes(self):
+        return self.nbytes
+
+    def robot_ids(self):
+        """Sender robot id of every row (numpy uint16 array)."""
+        cdef int r
+        out = np.empty(self.nrows, dtype=np.uint16)
+        cdef uint16_t[::1] o = out
+        for r in range(self.nrows):
+            o[r] = self.ids[r]
+        return out
+
+    def counts(self):
+        """``(messages, bytes)`` sent by each row (two int64 arrays)."""
+        cdef int r
+        nm = np.empty(self.nrows, dtype=np.int64)
+        nb = np.empty(self.nrows, dtype=np.int64)
+        cdef int64_t[::1] a = nm
+        cdef int64_t[::1] b = nb
+        for r in range(self.nrows):
+            a[r] = self.mptr[r + 1] - self.mptr[r]
+            b[r] = self.moff[self.mptr[r + 1]] - self.moff[self.mptr[r]]
+        return nm, nb
+
+    def messages(self, int row):
+        """The messages of sender ``row`` as a list of bytes."""
+        cdef int64_t m
+        if not 0 <= row < self.nrows:
+            raise IndexError(row)
+        return [self.data[self.moff[m]:self.moff[m + 1]] for m in range(self.mptr[row], self.mptr[row + 1])]
+
+    def plan(self, ptr, src, keep, int64_t deliver_at):
+        """Attach the receivers: row ``r`` receives the packets of sender rows
+        ``src[ptr[r]:ptr[r+1]]`` for which ``keep`` is true."""
+        ptr = np.ascontiguousarray(ptr, dtype=np.int64)
+        src = np.ascontiguousarray(src, dtype=np.int32)
+        keep = np.ascontiguousarray(keep, dtype=np.uint8)
+        if ptr.shape[0] != self.nrows + 1 or src.shape[0] != keep.shape[0] or \
+                (ptr[self.nrows] != src.shape[0]):
+            raise ValueError("inconsistent delivery plan")
+        self.plan_ptr = ptr
+        self.plan_src = src
+        self.plan_keep = keep
+        self.deliver_at = deliver_at
+
+
+# ---------------------------------------------------------------- loop
+@cython.final
+cdef class HubLoop:
+    """The robots of a hub as C arrays, and the per-step loop over them."""
+    cdef int n
+    cdef bvm_vm **raw
+    cdef uint16_t *ids
+    cdef uint8_t *active
+    cdef size_t *gc_mark
+    cdef list vms
+    cdef list recorders
+    cdef readonly double vm_time
+    cdef readonly double hub_time
+    cdef readonly int64_t rejected
+    cdef readonly list oversized
+    cdef readonly list errors
+
+    def __cinit__(self):
+        self.n = 0
+        self.raw = NULL
+        self.ids = NULL
+        self.active = NULL
+        self.gc_mark = NULL
+        self.vms = []
+        self.recorders = []
+        self.oversized = []
+        self.errors = []
+
+    def __dealloc__(self):
+        free(self.raw)
+        free(self.ids)
+        free(self.active)
+        free(self.gc_mark)
+
+    def set_robots(self, list vms, list recorders, active):
+        """Install the robots (BuzzVM list, Recorder-or-None list, active flags)."""
+        cdef int n = len(vms), k
+        cdef BuzzVM bv
+        if len(recorders) != n or len(active) != n:
+            raise ValueError("set_robots: lists of different lengths")
+        free(self.raw)
+        free(self.ids)
+        free(self.active)
+        free(self.gc_mark)
+        self.gc_mark = <size_t *>malloc((n + 1) * sizeof(size_t))
+        self.raw = <bvm_vm **>malloc((n + 1) * sizeof(bvm_vm *))
+        self.ids = <uint16_t *>malloc((n + 1) * sizeof(uint16_t))
+        self.active = <uint8_t *>malloc(n + 1)
+        if self.raw == NULL or self.ids == NULL or self.active == NULL or self.gc_mark == NULL:
+            self.n = 0
+            raise MemoryError()
+        for k in range(n):
+            bv = <BuzzVM?>vms[k]
+            if bv.vm == NULL:
+                raise ValueError("set_robots: a BuzzVM is closed")
+            self.raw[k] = bv.vm
+            self.ids[k] = bvm_robot_id_py(bv)
+            self.active[k] = 1 if active[k] else 0
+            self.gc_mark[k] = _gc_mark(bvm_memory_used(bv.vm))
+        self.n = n
+        self.vms = list(vms)
+        self.recorders = list(recorders)
+
+    def active_flags(self):
+        """Current active flag of each slot (bool array)."""
+        cdef int k
+        out = np.zeros(self.n, dtype=bool)
+        for k in range(self.n):
+            out[k] = self.active[k] != 0
+        return out
+
+    cdef int _fail(self, int k, str stage, int rc) except -1:
+        """Turn robot k's pending error into an exception; deactivate it."""
+        cdef BuzzVM bv = <BuzzVM>self.vms[k]
+        self.active[k] = 0
+        try:
+            bv._after_entry(rc)
+        except Exception as exc:
+            self.errors.append((k, stage, exc))
+            return 0
+        # rc != OK but no pending error in the VM: report it anyway
+        self.errors.append((k, stage, RuntimeError(f"VM call failed with code {rc}")))
+        return 0
+
+    cdef inline int _enter(self, BuzzVM bv) noexcept:
+        if bv._depth == 0:
+            bv._pending_exc = None
+            bv._log_exc = None
+        bv._depth += 1
+        return 0
+
+    cdef inline bint _left_ok(self, BuzzVM bv, bvm_vm *vm, int rc) noexcept:
+        bv._depth -= 1
+        return rc == BVM_OK and bvm_get_state(vm) != BVM_STATE_ERROR and bv._log_exc is None
+
+    def push(self, int k, int sender, const uint8_t[::1] msg):
+        """Append a raw message to slot k's incoming queue (for tests/injection)."""
+        cdef int rc
+        if not 0 <= k < self.n:
+            raise IndexError(k)
+        if not 0 <= sender <= 0xFFFF:
+            raise ValueError("sender must be in 0..65535")
+        if msg.shape[0] == 0:
+            rc = bvm_in_push(self.raw[k], <uint16_t>sender, NULL, 0)
+        else:
+            rc = bvm_in_push(self.raw[k], <uint16_t>sender, &msg[0], <size_t>msg.shape[0])
+        if rc != BVM_OK:
+            self._fail(k, STAGE_MESSAGES, rc)
+
+    def deliver(self, Outbox inbox, const int32_t[::1] rows):
+        """Push every kept message of ``inbox`` now (slot k receives row rows[k])."""
+        cdef int k, rc = BVM_OK
+        cdef int32_t row, src
+        cdef int64_t e, m
+        cdef const int64_t[::1] in_ptr = inbox.plan_ptr
+        cdef const int32_t[::1] in_src = inbox.plan_src
+        cdef const uint8_t[::1] in_keep = inbox.plan_keep
+        if rows.shape[0] != self.n:
+            raise ValueError("rows must have n entries")
+        for k in range(self.n):
+            row = rows[k]
+            if row < 0 or not self.active[k]:
+                continue
+            for e in range(in_ptr[row], in_ptr[row + 1]):
+                if not in_keep[e]:
+                    continue
+                src = in_src[e]
+                for m in range(inbox.mptr[src], inbox.mptr[src + 1]):
+                    rc = bvm_in_push(self.raw[k], inbox.ids[src], inbox.data + inbox.moff[m],
+                                     <size_t>(inbox.moff[m + 1] - inbox.moff[m]))
+                    if rc != BVM_OK:
+                        break
+                if rc != BVM_OK:
+                    break
+            if rc != BVM_OK:
+                self._fail(k, STAGE_MESSAGES, rc)
+                rc = BVM_OK
+
+    def run_step(self, const int64_t[::1] nb_ptr, const int32_t[::1] nb_idx,
+                 const float[::1] dist, const float[::1] azim, const float[::1] elev,
+                 pose, Outbox inbox, inbox_rows, int64_t budget):
+        """Run one step of every active robot; returns the step's :class:`Outbox`.
+
+        ``nb_ptr``/``nb_idx``: CSR over slots, row k = the slots robot k sees
+        (in the order they are added); ``dist``/``azim``/``elev`` per entry.
+        ``pose``: float64 (n, 6) array x y z yaw pitch roll, or None.
+        ``inbox``: the Outbox delivered this step (or None) and
+        ``inbox_rows[k]`` the row of slot k in it (-1: none).
+        ``budget``: packet size in bytes (<= 0: unlimited).
+        Errors are appended to :attr:`errors` as ``(slot, stage, exception)``.
+        """
+        cdef int n = self.n, k, rc, j
+        cdef int64_t e, e1, m, s_edge, m0, m1
+        cdef int32_t row, src
+        cdef bvm_vm *vm
+        cdef BuzzVM bv
+        cdef Outbox out = Outbox(n)
+        cdef double t0, t1, t_start, vm_acc = 0.0
+        cdef const double[:, ::1] pz
+        cdef const int64_t[::1] in_ptr
+        cdef const int32_t[::1] in_src
+        cdef const uint8_t[::1] in_keep
+        cdef const int32_t[::1] in_rows
+        cdef bint have_pose = pose is not None
+        cdef bint have_in = inbox is not None and inbox.plan_ptr is not None
+        cdef uint16_t sid
+        cdef const uint8_t *msg
+        cdef size_t mlen
+        cdef int64_t used
+        cdef bvm_value tp, tpos, tori
+        cdef uint64_t rej0
+        cdef int64_t rej_acc = 0
+        cdef object rec
+        if nb_ptr.shape[0] != n + 1:
+            raise ValueError("nb_ptr must have n + 1 entries")
+        if nb_idx.shape[0] != nb_ptr[n] or dist.shape[0] != nb_idx.shape[0] or \
+                azim.shape[0] != nb_idx.shape[0] or elev.shape[0] != nb_idx.shape[0]:
+            raise ValueError("neighbour arrays of inconsistent lengths")
+        if have_pose:
+            pz = pose
+            if pz.shape[0] != n or pz.shape[1] != 6:
+                raise ValueError("pose must be an (n, 6) float64 array")
+        if have_in:
+            in_ptr = inbox.plan_ptr
+            in_src = inbox.plan_src
+            in_keep = inbox.plan_keep
+            in_rows = inbox_rows
+            if in_rows.shape[0] != n:
+                raise ValueError("inbox_rows must have n entries")
+        for e in range(nb_idx.shape[0]):
+            if nb_idx[e] < 0 or nb_idx[e] >= n:
+                raise ValueError("neighbour index out of range")
+        self.errors = []
+        self.oversized = []
+        t_start = _now()
+        for k in range(n):
+            out.ids[k] = self.ids[k]
+            out.mptr[k + 1] = out.mptr[k]
+            rec = self.recorders[k]
+            if rec is not None and (<Recorder>rec).calls:
+                (<Recorder>rec).calls = []
+            if not self.active[k]:
+                continue
+            vm = self.raw[k]
+            bv = <BuzzVM>self.vms[k]
+            if bvm_get_state(vm) == BVM_STATE_ERROR:
+                self._fail(k, STAGE_NEIGHBORS, BVM_ERR_STATE)
+                continue
+            # 1. neighbours
+            rc = bvm_neighbors_reset(vm)
+            if rc == BVM_OK:
+                for e in range(nb_ptr[k], nb_ptr[k + 1]):
+                    rc = bvm_neighbor_add(vm, self.ids[nb_idx[e]], dist[e], azim[e], elev[e])
+                    if rc != BVM_OK:
+                        break
+            if rc != BVM_OK:
+                self._fail(k, STAGE_NEIGHBORS, rc)
+                continue
+            # 2. messages delivered this step
+            if have_in:
+                row = in_rows[k]
+                if row >= 0:
+                    for e in range(in_ptr[row], in_ptr[row + 1]):
+                        if not in_keep[e]:
+                            continue
+                        src = in_src[e]
+                        sid = inbox.ids[src]
+                        m0 = inbox.mptr[src]
+                        m1 = inbox.mptr[src + 1]
+                        for m in range(m0, m1):
+                            rc = bvm_in_push(vm, sid, inbox.data + inbox.moff[m],
+                                             <size_t>(inbox.moff[m + 1] - inbox.moff[m]))
+                            if rc != BVM_OK:
+                                break
+                        if rc != BVM_OK:
+                            break
+                    if rc != BVM_OK:
+                        self._fail(k, STAGE_MESSAGES, rc)
+                        continue
+            # 3. incoming messages (listeners run)
+            rej0 = bvm_msg_rejected(vm)
+            t0 = _now()
+            self._enter(bv)
+            rc = bvm_process_in(vm)
+            if not self._left_ok(bv, vm, rc):
+                vm_acc += _now() - t0
+                rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
+                self._fail(k, STAGE_PROCESS_IN, rc)
+                continue
+            t1 = _now()
+            vm_acc += t1 - t0
+            rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
+            # 4. host sensor globals
+            if have_pose:
+                rc = BVM_OK
+                tp = bvm_table_new(vm)
+                tpos = bvm_table_new(vm)
+                tori = bvm_table_new(vm)
+                if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
+                        bvm_typeof(tori) != BVM_TTABLE:
+                    rc = BVM_ERR_MEMORY
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tpos, b"x", bvm_float(<float>pz[k, 0]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tpos, b"y", bvm_float(<float>pz[k, 1]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tpos, b"z", bvm_float(<float>pz[k, 2]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tori, b"yaw", bvm_float(<float>pz[k, 3]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tori, b"pitch", bvm_float(<float>pz[k, 4]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tori, b"roll", bvm_float(<float>pz[k, 5]))
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tp, b"position", tpos)
+                if rc == BVM_OK:
+                    rc = bvm_table_put_field(vm, tp, b"orientation", tori)
+                if rc == BVM_OK:
+                    rc = bvm_set_global(vm, b"pose", tp)
+                if rc != BVM_OK:
+                    self._fail(k, STAGE_POSE, rc)
+                    continue
+            # 5. step()
+            t0 = _now()
+            self._enter(bv)
+            rc = bvm_call_name(vm, b"step", 0, NULL, NULL)
+            if not self._left_ok(bv, vm, rc):
+                vm_acc += _now() - t0
+                self._fail(k, STAGE_STEP, rc)
+                continue
+            # 6. outgoing processing (swarm-list timer)
+            self._enter(bv)
+            rc = bvm_process_out(vm)
+            if not self._left_ok(bv, vm, rc):
+                vm_acc += _now() - t0
+                self._fail(k, STAGE_PROCESS_OUT, rc)
+                continue
+            vm_acc += _now() - t0
+            # 7. collect within the packet budget (2-byte id + (2-byte length + payload)*)
+            used = 2
+            while True:
+                mlen = bvm_out_peek(vm, &msg)
+                if mlen == 0:
+                    break
+                if budget > 0:
+                    if <int64_t>mlen + 4 > budget:
+                        self.oversized.append((k, <int64_t>mlen, msg[0]))
+                        bvm_out_pop(vm)
+                        continue
+                    if used + 2 + <int64_t>mlen > budget:
+                        break
+                used += 2 + <int64_t>mlen
+                out._append(msg, mlen)
+                bvm_out_pop(vm)
+            out.mptr[k + 1] = out.nmsg
+            # The VM collects only at interpreter safe points (allocating
+            # instructions, calls, back jumps): a step() that never reaches
+            # one would accumulate the neighbour tables and messages the hub
+            # creates.  Collect here when the heap grew well past the VM's
+            # own trigger (2 x live).
+            if bvm_memory_used(vm) > self.gc_mark[k]:
+                bvm_gc(vm)
+                self.gc_mark[k] = _gc_mark(bvm_memory_used(vm))
+        t1 = _now()
+        self.vm_time = vm_acc
+        self.hub_time = (t1 - t_start) - vm_acc
+        self.rejected = rej_acc
+        return out
+
+
+cdef inline size_t _gc_mark(size_t live) noexcept:
+    """Heap size above which the hub forces a collection (see run_step)."""
+    return 2 * live + 48 * 1024
+
+
+cdef inline uint16_t bvm_robot_id_py(BuzzVM bv) except? 0:
+    return <uint16_t>bv.robot_id
