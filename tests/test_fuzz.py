@@ -26,12 +26,12 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import decimal
+import math
 import os
 import struct
 from pathlib import Path
 from typing import Callable, Optional, Union
 
-import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
@@ -275,8 +275,18 @@ for _fn in ("powf", "fmodf"):
 _libc.strtof.restype = ctypes.c_float
 _libc.strtof.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
 
-F32 = np.float32
-Value = Union[int, np.float32]
+def F32(x: float) -> float:
+    """``x`` rounded to float32, kept as a Python float.
+
+    Buzz floats are float32.  Rounding the double result of ``+ - * /`` of two
+    float32 values to float32 gives exactly the float32 operation's result
+    (53 >= 2 * 24 + 2 bits), so the model needs no float32 library.
+    """
+    return ctypes.c_float(x).value
+
+
+#: Model values: ``int`` for Buzz integers, ``float`` (float32-valued) for Buzz floats.
+Value = Union[int, float]
 
 
 class DivisionByZero(Exception):
@@ -292,14 +302,23 @@ def wrap(x: int) -> int:
     return x - (1 << 32) if x & 0x80000000 else x
 
 
-def _f(v: Value) -> np.float32:
-    return v if isinstance(v, np.float32) else F32(v)
+def _f(v: Value) -> float:
+    return v if isinstance(v, float) else F32(v)
 
 
-def _chk(v: np.float32) -> np.float32:
-    if np.isnan(v):
+def _chk(v: float) -> float:
+    if math.isnan(v):
         raise Unmodelled
-    return v
+    return F32(v)
+
+
+def _fdiv(x: float, y: float) -> float:
+    """IEEE division (Python raises on a zero divisor)."""
+    if y == 0:
+        if x == 0 or math.isnan(x):
+            return math.nan
+        return math.copysign(math.inf, x) * math.copysign(1.0, y)
+    return x / y
 
 
 def _cmp(a: Value, b: Value) -> int:
@@ -315,41 +334,40 @@ def _truthy(v: Value) -> bool:
 
 def _binop(op: str, a: Value, b: Value) -> Value:
     both_int = isinstance(a, int) and isinstance(b, int)
-    with np.errstate(all="ignore"):
-        if op in ("+", "-", "*"):
-            if both_int:
-                return wrap(a + b if op == "+" else a - b if op == "-" else a * b)
-            x, y = _f(a), _f(b)
-            return _chk(x + y if op == "+" else x - y if op == "-" else x * y)
-        if op == "/":
-            if both_int:
-                if b == 0:
-                    raise DivisionByZero
-                q = abs(a) // abs(b)
-                return wrap(q if (a < 0) == (b < 0) else -q)
-            return _chk(_f(a) / _f(b))
-        if op == "%":
-            if both_int:
-                if b == 0:
-                    raise DivisionByZero
-                r = abs(a) % abs(b)
-                r = -r if a < 0 else r
-                return wrap(r + b) if r < 0 else r
-            r = _chk(F32(_libm.fmodf(_f(a), _f(b))))
-            return _chk(F32(r + _f(b))) if r < 0 else r
-        if op == "^":
-            return _chk(F32(_libm.powf(_f(a), _f(b))))
-        if op == "&":
-            return a & b
-        if op == "|":
-            return a | b
-        if op == "<<":
-            return wrap(a << (b & 31))
-        if op == ">>":
-            return a >> (b & 31)
-        c = _cmp(a, b)
-        return int({"==": c == 0, "!=": c != 0, "<": c < 0, "<=": c <= 0, ">": c > 0, ">=": c >= 0,
-                    "and": _truthy(a) and _truthy(b), "or": _truthy(a) or _truthy(b)}[op])
+    if op in ("+", "-", "*"):
+        if both_int:
+            return wrap(a + b if op == "+" else a - b if op == "-" else a * b)
+        x, y = _f(a), _f(b)
+        return _chk(x + y if op == "+" else x - y if op == "-" else x * y)
+    if op == "/":
+        if both_int:
+            if b == 0:
+                raise DivisionByZero
+            q = abs(a) // abs(b)
+            return wrap(q if (a < 0) == (b < 0) else -q)
+        return _chk(_fdiv(_f(a), _f(b)))
+    if op == "%":
+        if both_int:
+            if b == 0:
+                raise DivisionByZero
+            r = abs(a) % abs(b)
+            r = -r if a < 0 else r
+            return wrap(r + b) if r < 0 else r
+        r = _chk(F32(_libm.fmodf(_f(a), _f(b))))
+        return _chk(F32(r + _f(b))) if r < 0 else r
+    if op == "^":
+        return _chk(F32(_libm.powf(_f(a), _f(b))))
+    if op == "&":
+        return a & b
+    if op == "|":
+        return a | b
+    if op == "<<":
+        return wrap(a << (b & 31))
+    if op == ">>":
+        return a >> (b & 31)
+    c = _cmp(a, b)
+    return int({"==": c == 0, "!=": c != 0, "<": c < 0, "<=": c <= 0, ">": c > 0, ">=": c >= 0,
+                "and": _truthy(a) and _truthy(b), "or": _truthy(a) or _truthy(b)}[op])
 
 
 Expr = tuple  # ("lit", text, value) | ("neg", e) | ("bnot", e) | ("not", e) | ("bin", op, a, b)
@@ -534,7 +552,7 @@ def test_model_examples() -> None:
 # object, int and float keys with equal values are one entry, string keys are
 # distinct from numbers and land in bucket (string id mod 10), where string ids
 # follow the order of first appearance in the program (5.8).
-TableKey = Union[int, np.float32, str]
+TableKey = Union[int, float, str]
 
 
 def _c_rem10(k: int) -> int:
@@ -685,8 +703,8 @@ def _fmt_any(v: object) -> str:
         return "[nil]"
     if isinstance(v, str):
         return v
-    if isinstance(v, np.float32) and np.isnan(v):
-        return "-nan" if np.signbit(v) else "nan"
+    if isinstance(v, float) and math.isnan(v):
+        return "-nan" if math.copysign(1.0, v) < 0 else "nan"
     return fmt(v)  # type: ignore[arg-type]
 
 
@@ -812,8 +830,8 @@ def _decimal_text(d: "decimal.Decimal") -> str:
 def float_literal_texts(draw: st.DrawFn) -> str:
     """Decimal literals exactly at, just below or just above the midpoint of two float32 values."""
     bits = draw(st.integers(0x00800000, 0x7F7FFFFE))  # positive normal floats below FLT_MAX
-    a = np.frombuffer(struct.pack("<I", bits), dtype=np.float32)[0]
-    b = np.nextafter(a, np.float32(np.inf), dtype=np.float32)
+    a = struct.unpack("<f", struct.pack("<I", bits))[0]
+    b = struct.unpack("<f", struct.pack("<I", bits + 1))[0]  # the next float32 up
     with decimal.localcontext() as ctx:
         ctx.prec = 200
         mid = (decimal.Decimal(float(a)) + decimal.Decimal(float(b))) / 2

@@ -90,6 +90,8 @@ enum {
   BVM_XOP_OP_L, BVM_XOP_OP_I, BVM_XOP_OP_K,       /* X; B; OP */
   BVM_XOP_OPST_L, BVM_XOP_OPST_I, BVM_XOP_OPST_K, /* X; B; OP; LSTORE s */
   BVM_XOP_CJ_L, BVM_XOP_CJ_I, BVM_XOP_CJ_K,       /* X; B; CMP; JUMPZ|JUMPNZ t */
+  BVM_XOP_LS,                     /* LLOAD a; PUSHS s */
+  BVM_XOP_GETF,                   /* LLOAD a; PUSHS s; TGET (field of a local) */
   BVM_XOP__END
 };
 

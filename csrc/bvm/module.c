@@ -277,6 +277,14 @@ static uint32_t xmatch(const uint32_t *c, uint32_t p, uint32_t end, uint32_t x, 
     return BVM_XOP_OPST;
   }
   if (o0 != BVM_OP_LLOAD) return 0;
+  if (o1 == BVM_OP_PUSHS) {
+    if (p + 2 < end && (c[p + 2] & 0xFFu) == BVM_OP_TGET) {
+      *len = 3;
+      return BVM_XOP_GETF;
+    }
+    *len = 2;
+    return BVM_XOP_LS;
+  }
   if (o1 == BVM_OP_LLOAD)
     bk = 0;
   else if (o1 == BVM_OP_PUSHI)

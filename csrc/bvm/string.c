@@ -13,13 +13,22 @@
 #include "bvm_int.h"
 
 uint32_t bvmS_hash(const char *s, size_t len) {
-  /* FNV-1a */
-  uint32_t h = 2166136261u;
-  size_t i;
-  for (i = 0; i < len; i++) {
+  /* FNV-1a over all bytes of short strings; long strings (built by repeated
+   * concatenation, read from files) hash their length and 32 sampled bytes
+   * plus the last 16, so interning them stays cheap; equality is checked on
+   * the bytes anyway. */
+  uint32_t h = 2166136261u ^ (uint32_t)len;
+  size_t i, step = 1;
+  if (len > 64) step = len / 32;
+  for (i = 0; i < len; i += step) {
     h ^= (uint8_t)s[i];
     h *= 16777619u;
   }
+  if (step > 1)
+    for (i = len - 16; i < len; i++) {
+      h ^= (uint8_t)s[i];
+      h *= 16777619u;
+    }
   return h;
 }
 

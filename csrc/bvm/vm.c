@@ -374,7 +374,8 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
       BVM_OPCODES(BVM_OP_LABEL)
 #undef BVM_OP_LABEL
       &&L_XOP_LLOAD2, &&L_XOP_OPST, &&L_XOP_OP_L, &&L_XOP_OP_I, &&L_XOP_OP_K, &&L_XOP_OPST_L,
-      &&L_XOP_OPST_I, &&L_XOP_OPST_K, &&L_XOP_CJ_L, &&L_XOP_CJ_I, &&L_XOP_CJ_K,
+      &&L_XOP_OPST_I, &&L_XOP_OPST_K, &&L_XOP_CJ_L, &&L_XOP_CJ_I, &&L_XOP_CJ_K, &&L_XOP_LS,
+      &&L_XOP_GETF,
   };
 #define CASE(name) L_##name:
 #define XCASE(name) L_XOP_##name:
@@ -859,6 +860,24 @@ redispatch:
     pc += 3;                                                                   \
     if (((jw & 0xFFu) == BVM_OP_JUMPZ) ? !res : res) DO_JUMP(jw >> 8);         \
     NEXT;                                                                      \
+  }
+  XCASE(LS) {
+    bvm_value a = base[ARG()];
+    if (BVM_UNLIKELY(a == BVMV_ABSENT)) ORIGINAL();
+    sp[0] = a;
+    sp[1] = kstr[OW(0) >> 8];
+    sp += 2;
+    pc += 1;
+    NEXT;
+  }
+  XCASE(GETF) {
+    bvm_value t = base[ARG()];
+    int32_t i;
+    if (BVM_UNLIKELY(!bvmV_istable(t))) ORIGINAL();
+    i = bvmH_find(bvmH_of(t), kstr[OW(0) >> 8]);
+    *sp++ = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
+    pc += 2;
+    NEXT;
   }
   XCASE(CJ_L) XCJ(L)
   XCASE(CJ_I) XCJ(I)

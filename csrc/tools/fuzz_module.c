@@ -7,7 +7,10 @@
  * a plain driver:
  *   fuzz_module FILE...                  run each file once
  *   fuzz_module -m ITERS SEED FILE...    run ITERS random mutations of each file
- * It prints a summary (how many mutants loaded / ran / failed cleanly).
+ * It prints a summary (how many mutants loaded / ran / failed cleanly).  With
+ * FUZZ_TRACE=1 in the environment it also prints one line per module that
+ * loaded (result, error offset, instruction count, hash of the log output,
+ * message), to compare two builds of the VM on the same inputs.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -15,14 +18,23 @@
 
 #include "bvm.h"
 
+static uint64_t trace_hash = 1469598103934665603ull;
+static int trace = 0;
+
 static int n_log(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                  bvm_value *ret) {
   char buf[64];
-  int i;
+  int i, k;
   (void)ud;
   (void)self;
   (void)ret;
-  for (i = 0; i < argc; i++) bvm_format_value(vm, argv[i], buf, sizeof buf);
+  for (i = 0; i < argc; i++) {
+    int n = bvm_format_value(vm, argv[i], buf, sizeof buf);
+    /* closure/userdata addresses differ between builds: hash the type only */
+    if (bvm_typeof(argv[i]) == BVM_TCLOSURE || bvm_typeof(argv[i]) == BVM_TUSERDATA) n = 0;
+    for (k = 0; k < n && k < (int)sizeof buf - 1; k++) trace_hash = (trace_hash ^ (uint8_t)buf[k]) * 1099511628211ull;
+    trace_hash = (trace_hash ^ (uint64_t)bvm_typeof(argv[i])) * 1099511628211ull;
+  }
   return 0;
 }
 
@@ -34,6 +46,13 @@ static int run_one(const uint8_t *data, size_t size) {
   bvm_vm *vm;
   if (m == NULL) return 0;
   loaded++;
+  if (getenv("FUZZ_DUMP") != NULL && strtoul(getenv("FUZZ_DUMP"), NULL, 10) == loaded) {
+    FILE *f = fopen("fuzz_dump.bo", "wb");
+    if (f != NULL) {
+      fwrite(data, 1, size, f);
+      fclose(f);
+    }
+  }
   vm = bvm_new(1);
   if (vm != NULL) {
     int rc;
@@ -42,6 +61,11 @@ static int run_one(const uint8_t *data, size_t size) {
     bvm_set_max_depth(vm, 100);
     rc = bvm_load(vm, m);
     if (rc == BVM_OK) rc = bvm_register(vm, "log", n_log, NULL);
+    if (rc == BVM_OK) { /* deterministic random numbers (runs must be comparable) */
+      bvm_value rng = bvm_table_get_field(vm, bvm_get_global(vm, "math"), "rng");
+      bvm_value seed = bvm_table_get_field(vm, rng, "setseed"), one = bvm_int(1);
+      if (bvm_typeof(seed) == BVM_TCLOSURE) rc = bvm_call(vm, seed, 1, &one, NULL);
+    }
     if (rc == BVM_OK) rc = bvm_execute(vm);
     if (rc == BVM_OK) {
       bvm_value a[2];
@@ -53,6 +77,11 @@ static int run_one(const uint8_t *data, size_t size) {
       bvm_clear_error(vm);
       bvm_gc(vm);
     }
+    if (trace)
+      printf("%d %lld %llu %016llx %s\n", rc, (long long)bvm_error_offset(vm),
+             (unsigned long long)bvm_instructions_executed(vm), (unsigned long long)trace_hash,
+             bvm_error_message(vm));
+    trace_hash = 1469598103934665603ull;
     if (rc == BVM_OK)
       ran_ok++;
     else {
@@ -164,6 +193,7 @@ static void mutate(uint8_t *b, size_t *len, size_t cap) {
 int main(int argc, char **argv) {
   int i = 1;
   long iters = 0;
+  trace = getenv("FUZZ_TRACE") != NULL;
   if (argc > 3 && strcmp(argv[1], "-m") == 0) {
     iters = strtol(argv[2], NULL, 10);
     rng_state = strtoull(argv[3], NULL, 10) * 2654435761u + 88172645463325252ull;

@@ -60,7 +60,7 @@ def test_gradient_follows_a_relay_removed_and_put_back(make_hub):
     # cut off: robots 3 and 4 only hear each other and count up (no path)
     assert [hub[i].globals["hops"] for i in (0, 1, 3, 4)] == [0, 1, 5, 6]
     hub.add(relay, init=False)
-    for _ in range(3):
+    for _ in range(4):      # the relay first hears its neighbours, then 1 hop per step
         hub.step(pos[[0, 1, 3, 4, 2]])
     assert [vm.globals["hops"] for vm in vms] == [0, 1, 2, 3, 4]
 
@@ -81,7 +81,7 @@ def test_stigmergy_write_reaches_h_hops_after_h_steps(make_hub):
     pos = line_positions(n)
     for s in range(1, n + 1):
         hub.step(pos)
-        assert [vm.globals["seen"] for vm in vms] == [42 if i <= s - 1 else None
+        assert [vm.globals.get("seen") for vm in vms] == [42 if i <= s - 1 else None
                                                      for i in range(n)], s
     assert hub.errors == []
 
@@ -508,3 +508,17 @@ def test_users_vms_can_be_added(lines):
     for _ in range(2):
         hub.step(line_positions(3))
     assert [dict(vm.globals["heard"]) for vm in vms] == [{1: 10}, {0: 0, 2: 20}, {1: 10}]
+
+
+def test_a_vm_closed_by_its_owner_is_reported_not_crashed(make_hub):
+    hub = make_hub(comm_range=10.0)
+    vms = hub.spawn([1, 2, 3], STEPS)
+    pos = line_positions(3)
+    hub.step(pos)
+    vms[1].close()
+    hub.step(pos)
+    hub.step(pos)
+    assert [(e.step, e.robot_id, e.stage, e.error.message) for e in hub.errors] == [
+        (2, 2, "neighbors", "invalid state: the VM is closed")]
+    assert [vms[0].globals["n"], vms[2].globals["n"]] == [3, 3]
+    assert vms[0].globals["seen"] == 2      # the body is still there

@@ -402,6 +402,28 @@ def test_included_named_functions_are_hoisted(tmp_path: Path, monkeypatch: pytes
     assert lines == ["42"]
 
 
+def test_include_search_path_variable(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """BUZZ_INCLUDE_PATH: colon-separated, empty entries skipped, names may contain directories."""
+    monkeypatch.chdir(tmp_path)
+    libs = tmp_path / "libs"
+    (libs / "deep").mkdir(parents=True)
+    (libs / "mylib.bzz").write_text('function greet() { return "hello" }\n')
+    (libs / "deep" / "other.bzz").write_text("other = 7\n")
+    monkeypatch.setenv("BUZZ_INCLUDE_PATH", f"::{tmp_path / 'missing'}:{libs}:")
+    (tmp_path / "work").mkdir()
+    (tmp_path / "work" / "main.bzz").write_text(
+        'include "mylib.bzz"\ninclude "deep/other.bzz"\ninclude "vec2.bzz"\n'
+        'log(greet(), " ", other, " ", istable(math.vec2))\n')
+    monkeypatch.chdir(tmp_path / "work")
+    lines: list[str] = []
+    vm = pybuzz.BuzzVM(robot_id=1, log=lines.append, budget=BUDGET)
+    try:
+        vm.load(str(tmp_path / "work" / "main.bzz"))
+    finally:
+        vm.close()
+    assert lines == ["hello 7 1"]
+
+
 def test_include_error_in_included_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Compile errors inside an included file carry that file's canonical path and position."""
     monkeypatch.chdir(tmp_path)

@@ -53,6 +53,74 @@ CASES: list[tuple[str, str]] = [
 ]
 
 
+# Modules that must run: (source, expected output).  The VM fuses
+# LLOAD; PUSHI; ADD; LSTORE into one superinstruction; jumping into the
+# middle of such a sequence must run the original instructions.
+RUNS: list[tuple[str, str]] = [
+    ("""
+func main nslots=2
+  pushi 5
+  lstore 1
+  pushi 100
+  jump mid
+  lload 1
+mid:
+  pushi 1
+  add
+  lstore 1
+  gload log
+  lload 1
+  call 1
+  pop
+  done
+end
+""", "101\n"),
+    ("""
+func main nslots=2
+  pushi 5
+  lstore 1
+  lload 1
+  pushi 1
+  add
+  lstore 1
+  gload log
+  lload 1
+  call 1
+  pop
+  done
+end
+""", "6\n"),
+    ("""
+func main nslots=3
+  pushi 3
+  lstore 1
+  pushi 0
+  lstore 2
+loop:
+  lload 1
+  pushi 0
+  gt
+  jumpz out
+  lload 2
+  lload 1
+  add
+  lstore 2
+  lload 1
+  pushi 1
+  sub
+  lstore 1
+  jump loop
+out:
+  gload log
+  lload 2
+  call 1
+  pop
+  done
+end
+""", "6\n"),
+]
+
+
 def patched(mod: bytes, off: int, fmt: str, *vals: int) -> bytes:
     b = bytearray(mod)
     struct.pack_into(fmt, b, off, *vals)
@@ -100,6 +168,12 @@ def main() -> int:
         if rc != 0 or out != "xyz\n":
             print(f"FAIL good module: rc={rc} {out!r}")
             fails += 1
+        for src, want in RUNS:
+            n += 1
+            rc, out = run(assemble(src), tmp)
+            if rc != 0 or out != want:
+                print(f"FAIL run: want {want!r}, got rc={rc} {out!r}")
+                fails += 1
         cases = [(assemble(src), msg) for src, msg in CASES] + byte_cases()
         for mod, msg in cases:
             n += 1

@@ -26,7 +26,7 @@ as :class:`pybuzz.BuzzVM`.
 cimport cython
 from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
 from libc.stdlib cimport malloc, realloc, free
-from libc.string cimport memcpy
+from libc.string cimport memcpy, strlen
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from pybuzz.cbvm cimport *
@@ -118,21 +118,33 @@ cdef object _snapshot(BuzzVM owner, bvm_value v, int depth):
     return owner._to_py(v)
 
 
+# names of the pose table, in registration order (reference 5.8)
+cdef const char *_POSE_NAMES[9]
+_POSE_NAMES[:] = [b"pose", b"position", b"orientation", b"x", b"y", b"z",
+                  b"yaw", b"pitch", b"roll"]
+DEF N_POSE_NAMES = 9
+
+
 @cython.final
 cdef class Recorder:
-    """Records the calls a robot's script makes to hub hooks during a step.
+    """Per-robot host state of the hub: hook-call recording and cached names.
 
     ``calls`` is the list of ``(hook name, args tuple)`` of the current step,
-    in call order; arguments are snapshots (tables become dicts).
+    in call order; arguments are snapshots (tables become dicts).  The
+    recording natives stay valid as long as the VM (they are kept in the
+    VM's hook list); after :meth:`detach` they record nothing.
     """
     cdef public list calls
     cdef BuzzVM vm
-    cdef list _hooks
+    cdef bint detached
+    cdef bint have_names
+    cdef bvm_value names[N_POSE_NAMES]
 
     def __cinit__(self, BuzzVM vm):
         self.vm = vm
         self.calls = []
-        self._hooks = []
+        self.detached = False
+        self.have_names = False
 
     def register(self, name):
         """Register ``name`` in the VM as a recording native (VM must be loaded)."""
@@ -140,13 +152,32 @@ cdef class Recorder:
         cdef int rc
         h.rec = self
         h.name = str(name)
-        self._hooks.append(h)
         cname = h.name.encode("utf-8")
         if self.vm.vm == NULL or bvm_module_of(self.vm.vm) == NULL:
             raise RuntimeError("Recorder.register needs a loaded VM")
         rc = bvm_register(self.vm.vm, cname, _rec_cb, <void *>h)
         if rc != BVM_OK:
             self.vm._raise_error()
+        self.vm._hooks.append(h)     # lives as long as the VM's natives
+
+    def detach(self):
+        """Stop recording (the robot left the hub; its VM may still be used)."""
+        self.detached = True
+        self.calls = []
+
+    cdef int pose_names(self, bvm_vm *vm) noexcept:
+        """Intern and pin the pose names once; BVM_OK or an error code."""
+        cdef int i
+        cdef bvm_value v
+        if self.have_names:
+            return BVM_OK
+        for i in range(N_POSE_NAMES):
+            v = bvm_string(vm, _POSE_NAMES[i], strlen(_POSE_NAMES[i]))
+            if bvm_typeof(v) != BVM_TSTRING or bvm_ref(vm, v) < 0:
+                return BVM_ERR_MEMORY
+            self.names[i] = v
+        self.have_names = True
+        return BVM_OK
 
 
 @cython.final
@@ -159,6 +190,9 @@ cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
                  const bvm_value *argv, bvm_value *ret) noexcept:
     cdef _RecHook h = <_RecHook>ud
     cdef int i
+    if h.rec.detached:
+        ret[0] = bvm_nil()
+        return BVM_OK
     try:
         args = tuple([_snapshot(h.rec.vm, argv[i], 0) for i in range(argc)])
         h.rec.calls.append((h.name, args))
@@ -325,11 +359,11 @@ cdef class HubLoop:
         free(self.active)
         free(self.gc_mark)
 
-    def set_robots(self, list vms, list recorders, active):
-        """Install the robots (BuzzVM list, Recorder-or-None list, active flags)."""
+    def set_robots(self, list vms, list recorders, active, ids):
+        """Install the robots (BuzzVM list, Recorder-or-None list, active flags, robot ids)."""
         cdef int n = len(vms), k
         cdef BuzzVM bv
-        if len(recorders) != n or len(active) != n:
+        if len(recorders) != n or len(active) != n or len(ids) != n:
             raise ValueError("set_robots: lists of different lengths")
         free(self.raw)
         free(self.ids)
@@ -344,10 +378,12 @@ cdef class HubLoop:
             raise MemoryError()
         for k in range(n):
             bv = <BuzzVM?>vms[k]
-            if bv.vm == NULL:
-                raise ValueError("set_robots: a BuzzVM is closed")
             self.raw[k] = bv.vm
-            self.ids[k] = bvm_robot_id_py(bv)
+            self.ids[k] = <uint16_t>ids[k]
+            if bv.vm == NULL:       # closed: kept as an inactive slot
+                self.active[k] = 0
+                self.gc_mark[k] = 0
+                continue
             self.active[k] = 1 if active[k] else 0
             self.gc_mark[k] = _gc_mark(bvm_memory_used(bv.vm))
         self.n = n
@@ -393,6 +429,8 @@ cdef class HubLoop:
             raise IndexError(k)
         if not 0 <= sender <= 0xFFFF:
             raise ValueError("sender must be in 0..65535")
+        if (<BuzzVM>self.vms[k]).vm == NULL or not self.active[k]:
+            return
         if msg.shape[0] == 0:
             rc = bvm_in_push(self.raw[k], <uint16_t>sender, NULL, 0)
         else:
@@ -412,7 +450,7 @@ cdef class HubLoop:
             raise ValueError("rows must have n entries")
         for k in range(self.n):
             row = rows[k]
-            if row < 0 or not self.active[k]:
+            if row < 0 or not self.active[k] or (<BuzzVM>self.vms[k]).vm == NULL:
                 continue
             for e in range(in_ptr[row], in_ptr[row + 1]):
                 if not in_keep[e]:
@@ -460,7 +498,6 @@ cdef class HubLoop:
         cdef const uint8_t *msg
         cdef size_t mlen
         cdef int64_t used
-        cdef bvm_value tp, tpos, tori
         cdef uint64_t rej0
         cdef int64_t rej_acc = 0
         cdef object rec
@@ -494,8 +531,13 @@ cdef class HubLoop:
                 (<Recorder>rec).calls = []
             if not self.active[k]:
                 continue
-            vm = self.raw[k]
             bv = <BuzzVM>self.vms[k]
+            vm = bv.vm
+            if vm == NULL:          # closed by its owner since set_robots
+                self.active[k] = 0
+                self.errors.append((k, STAGE_NEIGHBORS, _closed_error()))
+                continue
+            self.raw[k] = vm
             if bvm_get_state(vm) == BVM_STATE_ERROR:
                 self._fail(k, STAGE_NEIGHBORS, BVM_ERR_STATE)
                 continue
@@ -545,31 +587,8 @@ cdef class HubLoop:
             rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
             # 4. host sensor globals
             if have_pose:
-                rc = BVM_OK
-                tp = bvm_table_new(vm)
-                tpos = bvm_table_new(vm)
-                tori = bvm_table_new(vm)
-                if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
-                        bvm_typeof(tori) != BVM_TTABLE:
-                    rc = BVM_ERR_MEMORY
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tpos, b"x", bvm_float(<float>pz[k, 0]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tpos, b"y", bvm_float(<float>pz[k, 1]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tpos, b"z", bvm_float(<float>pz[k, 2]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tori, b"yaw", bvm_float(<float>pz[k, 3]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tori, b"pitch", bvm_float(<float>pz[k, 4]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tori, b"roll", bvm_float(<float>pz[k, 5]))
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tp, b"position", tpos)
-                if rc == BVM_OK:
-                    rc = bvm_table_put_field(vm, tp, b"orientation", tori)
-                if rc == BVM_OK:
-                    rc = bvm_set_global(vm, b"pose", tp)
+                rc = _put_pose(vm, <Recorder>rec if rec is not None else None,
+                               pz[k, 0], pz[k, 1], pz[k, 2], pz[k, 3], pz[k, 4], pz[k, 5])
                 if rc != BVM_OK:
                     self._fail(k, STAGE_POSE, rc)
                     continue
@@ -621,10 +640,79 @@ cdef class HubLoop:
         return out
 
 
+cdef int _put_pose(bvm_vm *vm, Recorder rec, double x, double y, double z,
+                   double yaw, double pitch, double roll) noexcept:
+    """pose = {.position = {.x, .y, .z}, .orientation = {.yaw, .pitch, .roll}} (7.4)."""
+    cdef bvm_value tp, tpos, tori
+    cdef bvm_value *nm
+    cdef int rc
+    if rec is None:
+        return _put_pose_slow(vm, x, y, z, yaw, pitch, roll)
+    rc = rec.pose_names(vm)
+    if rc != BVM_OK:
+        return rc
+    nm = rec.names
+    tp = bvm_table_new(vm)
+    tpos = bvm_table_new(vm)
+    tori = bvm_table_new(vm)
+    if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
+            bvm_typeof(tori) != BVM_TTABLE:
+        return BVM_ERR_MEMORY
+    rc = bvm_table_put(vm, tpos, nm[3], bvm_float(<float>x))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tpos, nm[4], bvm_float(<float>y))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tpos, nm[5], bvm_float(<float>z))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tori, nm[6], bvm_float(<float>yaw))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tori, nm[7], bvm_float(<float>pitch))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tori, nm[8], bvm_float(<float>roll))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tp, nm[1], tpos)
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, tp, nm[2], tori)
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, bvm_globals_table(vm), nm[0], tp)
+    return rc
+
+
+cdef int _put_pose_slow(bvm_vm *vm, double x, double y, double z,
+                        double yaw, double pitch, double roll) noexcept:
+    cdef bvm_value tp, tpos, tori
+    cdef int rc
+    tp = bvm_table_new(vm)
+    tpos = bvm_table_new(vm)
+    tori = bvm_table_new(vm)
+    if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
+            bvm_typeof(tori) != BVM_TTABLE:
+        return BVM_ERR_MEMORY
+    rc = bvm_table_put_field(vm, tpos, b"x", bvm_float(<float>x))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tpos, b"y", bvm_float(<float>y))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tpos, b"z", bvm_float(<float>z))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tori, b"yaw", bvm_float(<float>yaw))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tori, b"pitch", bvm_float(<float>pitch))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tori, b"roll", bvm_float(<float>roll))
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tp, b"position", tpos)
+    if rc == BVM_OK:
+        rc = bvm_table_put_field(vm, tp, b"orientation", tori)
+    if rc == BVM_OK:
+        rc = bvm_set_global(vm, b"pose", tp)
+    return rc
+
+
+def _closed_error():
+    from pybuzz.errors import BuzzStateError
+    return BuzzStateError("invalid state: the VM is closed", code="STATE")
+
+
 cdef inline size_t _gc_mark(size_t live) noexcept:
     """Heap size above which the hub forces a collection (see run_step)."""
     return 2 * live + 48 * 1024
-
-
-cdef inline uint16_t bvm_robot_id_py(BuzzVM bv) except? 0:
-    return <uint16_t>bv.robot_id

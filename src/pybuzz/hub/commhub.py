@@ -25,7 +25,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator, Optional, Sequence, Union
+from typing import Any, Callable, Iterable, Iterator, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -126,6 +126,9 @@ class CommHub:
         self.step_count = 0
         #: neighbour graph of the last step (true geometry, before noise)
         self.graph: Optional[NeighborGraph] = None
+        self._last_out: Any = None
+        self._ids = np.empty(0, dtype=np.int64)
+        self._active = np.empty(0, dtype=bool)
 
     # ------------------------------------------------------------- robots
     def __len__(self) -> int:
@@ -234,12 +237,14 @@ class CommHub:
         """
         robot = self._by_id.pop(robot_id)
         self._robots.remove(robot)
+        robot.recorder.detach()
         self._dirty = True
         return robot.vm
 
     def close(self) -> None:
         """Remove and close every VM."""
         for r in self._robots:
+            r.recorder.detach()
             r.vm.close()
         self._robots.clear()
         self._by_id.clear()
@@ -275,6 +280,14 @@ class CommHub:
                     break
         return out
 
+    def sent_messages(self, robot_id: int) -> list[bytes]:
+        """The messages (wire bytes, reference 6.5) robot ``robot_id`` sent in the last step."""
+        out = self._last_out
+        if out is None:
+            return []
+        rows = np.flatnonzero(out.robot_ids() == robot_id)
+        return out.messages(int(rows[0])) if rows.shape[0] else []
+
     # --------------------------------------------------------------- step
     def step(self, positions: ArrayLike, headings: Optional[ArrayLike] = None) -> HubStats:
         """Run one control step of every robot.
@@ -305,10 +318,13 @@ class CommHub:
         if self._dirty:
             self._loop.set_robots([r.vm for r in self._robots],
                                   [r.recorder for r in self._robots],
-                                  [not r.failed for r in self._robots])
+                                  [not r.failed for r in self._robots],
+                                  [r.id for r in self._robots])
+            self._ids = np.fromiter((r.id for r in self._robots), dtype=np.int64, count=n)
+            self._active = self._loop.active_flags()
             self._dirty = False
-        ids = np.fromiter((r.id for r in self._robots), dtype=np.int64, count=n)
-        active = self._loop.active_flags()
+        ids = self._ids
+        active = self._active
 
         # neighbours and measurements
         graph = neighbor_graph(pos, self.comm_range, headings=orient[:, 0], ids=ids)
@@ -360,6 +376,7 @@ class CommHub:
         stats.sent = out.total_messages
         stats.bytes_sent = out.total_bytes
 
+        self._last_out = out
         # receivers of this step's messages: the robots in range now
         keep = self.channel.keep_mask(graph.nnz)
         out.plan(graph.ptr, graph.indices, keep, t + 1 + self.channel.latency)
@@ -368,8 +385,11 @@ class CommHub:
             if len(self._in_flight) > 1 and self._in_flight[-2].deliver_at > out.deliver_at:
                 self._in_flight = deque(sorted(self._in_flight, key=lambda b: b.deliver_at))
 
-        stats.active = int(sum(1 for r in self._robots if not r.failed))
+        if self._loop.errors:
+            self._active = self._loop.active_flags()
+        stats.active = int(np.count_nonzero(self._active))
         stats.vm_time = self._loop.vm_time
+        stats.feed_time = self._loop.hub_time
         stats.hub_time = max(time.perf_counter() - t_start - stats.vm_time, 0.0)
         self.stats = stats
         self.totals.accumulate(stats)
@@ -388,6 +408,10 @@ class CommHub:
                   ) -> NDArray[np.int32]:
         """Row of each current slot in ``box`` (-1: not a sender then, or not active)."""
         box_ids = box.robot_ids().astype(np.int64)
+        if box_ids.shape == ids.shape and np.array_equal(box_ids, ids):
+            rows = np.arange(ids.shape[0], dtype=np.int32)
+            rows[~active] = -1
+            return rows
         lut = np.full(65536, -1, dtype=np.int32)
         lut[box_ids] = np.arange(box_ids.shape[0], dtype=np.int32)
         rows = lut[ids] if ids.shape[0] else np.empty(0, dtype=np.int32)

@@ -45,6 +45,9 @@
   X(int, bvm_register, (bvm_vm *, const char *, bvm_native_fn, void *))                   \
   X(int, bvm_raise, (bvm_vm *, bvm_error, const char *, ...))                             \
   X(size_t, bvm_memory_used, (const bvm_vm *))                                            \
+  X(bvm_value, bvm_string, (bvm_vm *, const char *, size_t))                              \
+  X(int32_t, bvm_ref, (bvm_vm *, bvm_value))                                              \
+  X(bvm_value, bvm_globals_table, (bvm_vm *))                                             \
   X(void, bvm_gc, (bvm_vm *))
 
 typedef struct {
@@ -100,6 +103,9 @@ static int hub_api_complete(void) {
 #define bvm_register (hub_api.bvm_register)
 #define bvm_raise (hub_api.bvm_raise)
 #define bvm_memory_used (hub_api.bvm_memory_used)
+#define bvm_string (hub_api.bvm_string)
+#define bvm_ref (hub_api.bvm_ref)
+#define bvm_globals_table (hub_api.bvm_globals_table)
 #define bvm_gc (hub_api.bvm_gc)
 
 #endif /* PYBUZZ_HUB_API_H */

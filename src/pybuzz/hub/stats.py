@@ -28,7 +28,9 @@ class HubStats:
     * ``links``: directed neighbour pairs in range;
     * ``hub_time``/``vm_time``: seconds spent in the hub (geometry, channel,
       feeding and collecting) and inside the VMs (process_in, step,
-      process_out).
+      process_out); ``feed_time`` is the part of ``hub_time`` spent in the C
+      loop feeding the VMs (neighbour tables, incoming messages, pose) and
+      collecting their messages.
     """
 
     step: int = 0
@@ -45,9 +47,10 @@ class HubStats:
     bytes_delivered: int = 0
     hub_time: float = 0.0
     vm_time: float = 0.0
+    feed_time: float = 0.0
 
     _SUMMED = ("links", "sent", "delivered", "dropped", "oversized", "rejected", "errors",
-               "bytes_sent", "bytes_delivered", "hub_time", "vm_time")
+               "bytes_sent", "bytes_delivered", "hub_time", "vm_time", "feed_time")
 
     def accumulate(self, other: "HubStats") -> None:
         """Add ``other``'s counters into this one (step/robots/active: latest)."""

@@ -123,7 +123,7 @@ class CrazyflieLink(Link):
             if failure:
                 raise LinkError(f"{self.uri}: connection failed: {failure[0].splitlines()[0]}")
         except BaseException:
-            self._teardown(1.0)
+            self._teardown(2.0)
             raise
         self._open = True
         with self._state_lock:
@@ -183,9 +183,10 @@ class CrazyflieLink(Link):
     def _start_logging(self) -> None:
         from cflib.crazyflie.log import LogConfig
         conf = LogConfig(name="pybuzz_state", period_in_ms=max(10, int(self.log_period * 1000)))
-        for v in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
-                  "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"):
+        for v in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z"):
             conf.add_variable(v, "float")
+        for v in ("stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"):
+            conf.add_variable(v, "FP16")      # one block must fit 26 bytes
         conf.add_variable("stateEstimate.yaw", "FP16")
         conf.add_variable("supervisor.info", "uint16_t")
         self.cf.log.add_config(conf)

@@ -12,19 +12,26 @@ Model
 * **Gravity** and **aerodynamics**: every triangle feels quadratic drag
   ``-1/2 rho C_d A |v_n| v_n`` on the normal component of its velocity
   relative to the wind (plus a small skin-friction term on the tangential
-  component), shared equally by its three vertices.  The wind is any model of
+  component), shared equally by its three vertices.  Aerodynamic forces are
+  evaluated once per :meth:`Cloth.step` (the control period) and held over its
+  sub-steps; the springs are evaluated every sub-step.  The wind is any model of
   :mod:`pybuzz.physics.wind` (e.g. seeded Ornstein-Uhlenbeck turbulence).
 * **Lines** (the fishing line of the study): a line ties a particle to an
-  *anchor* (a UAV).  It is inextensible-when-taut, modelled as a very stiff
-  one-sided spring with a dashpot: it pulls only when stretched beyond its
-  length and never pushes.  :meth:`Cloth.step` returns the force each line
-  exerted on its anchor, averaged over the step.
+  *anchor* (a UAV).  It is inextensible-when-taut: a very stiff one-sided
+  spring with a dashpot (2000 N/m by default: 0.02 mm of stretch under the
+  fabric's weight) that pulls only when stretched and never pushes.
+  :meth:`Cloth.step` returns the force each line exerted on its anchor,
+  averaged over the step.  Each tied particle carries an extra ``knot_mass``.
 
-Integration is semi-implicit (symplectic) Euler with fixed sub-steps; the
-sub-step is chosen from a Gershgorin bound on the highest natural frequency
-of the spring network (including the lines) so the integration is stable for
-any stiffness.  One step costs two sparse matrix products plus a few dozen
-vectorised numpy operations, whatever the number of springs.
+Integration is linearly implicit (backward) Euler (Baraff & Witkin 1998)
+with a fixed step (``max_substep``, 10 ms by default): the stiff in-plane
+springs and the lines would force an explicit integrator to ~0.1 ms steps,
+whereas the implicit step is stable at the control period.  Each step
+assembles the dense ``3N x 3N`` system with one ``bincount`` and solves it
+with LAPACK, so the cost is dominated by a few dozen numpy calls (a 28-node
+sheet under three UAVs: ~0.15 ms per step).  Backward Euler damps the stiff
+stretch modes numerically and the slow swinging modes only slightly
+(amplitude factor ``1/sqrt(1 + (omega h)^2)`` per step).
 """
 from __future__ import annotations
 
@@ -64,14 +71,15 @@ class ClothParams:
     drag_coefficient: float = 1.2
     friction_coefficient: float = 0.02
     air_density: float = AIR_DENSITY
-    #: line (fishing line) stiffness (N/m) and damping ratio
-    line_stiffness: float = 300.0
+    #: extra mass at every tied particle (the knot and the fishing line), kg
+    knot_mass: float = 0.0005
+    #: stiffness (N/m) and damping ratio of the one-sided line springs: stiff
+    #: enough that a taut line stretches by ~0.02 mm under the fabric's weight
+    line_stiffness: float = 2000.0
     line_damping_ratio: float = 0.5
     g: float = G
-    #: largest sub-step (s); the stability bound may make it smaller
-    max_substep: float = 1e-3
-    #: fraction of the stability limit 2/omega_max used as the sub-step
-    safety: float = 0.5
+    #: largest integration step (s); :meth:`Cloth.step` sub-steps to this
+    max_substep: float = 0.01
 
 
 def _triangle_lattice(n: int, side: float) -> tuple[np.ndarray, list, list, list]:
@@ -168,7 +176,7 @@ class Cloth:
         if np.any(share <= 0):
             raise ValueError("every particle must belong to a triangle")
         self.area = float(area.sum())
-        self.mass = self.total_mass * share / share.sum()
+        self.sheet_mass = self.total_mass * share / share.sum()
         self.corners = dict(corners or {})
         self.wind: WindModel = wind if wind is not None else NoWind()
         self.time = 0.0
@@ -182,7 +190,7 @@ class Cloth:
 
     # ------------------------------------------------------------ constructors
     @classmethod
-    def triangle(cls, n: int = 9, side: float = 0.5, mass: float = 0.012,
+    def triangle(cls, n: int = 7, side: float = 0.5, mass: float = 0.012,
                  center: ArrayLike = (0.0, 0.0, 0.0), params: Optional[ClothParams] = None,
                  wind: Optional[WindModel] = None) -> "Cloth":
         """An equilateral triangle of side ``side`` with ``n`` nodes per side,
@@ -201,7 +209,7 @@ class Cloth:
         return cls(p, tris, springs, k, mass, prm, wind, corners)
 
     @classmethod
-    def rectangle(cls, nx: int = 9, ny: int = 9, width: float = 0.4, height: float = 0.4,
+    def rectangle(cls, nx: int = 6, ny: int = 6, width: float = 0.4, height: float = 0.4,
                   mass: float = 0.012, center: ArrayLike = (0.0, 0.0, 0.0),
                   params: Optional[ClothParams] = None,
                   wind: Optional[WindModel] = None) -> "Cloth":
@@ -231,40 +239,58 @@ class Cloth:
         D = sp.csr_matrix((np.r_[np.ones(E), -np.ones(E)], (np.r_[rows, rows], np.r_[j, i])),
                           shape=(E, n))
         tr = np.arange(T)
-        Ta = self.tris[:, 0]
-        Tb = self.tris[:, 1]
-        Tc = self.tris[:, 2]
+        Ta, Tb, Tc = self.tris[:, 0], self.tris[:, 1], self.tris[:, 2]
         E1 = sp.csr_matrix((np.r_[np.ones(T), -np.ones(T)], (np.r_[tr, tr], np.r_[Tb, Ta])), shape=(T, n))
         E2 = sp.csr_matrix((np.r_[np.ones(T), -np.ones(T)], (np.r_[tr, tr], np.r_[Tc, Ta])), shape=(T, n))
         Avg = sp.csr_matrix((np.full(3 * T, 1.0 / 3.0), (np.r_[tr, tr, tr], np.r_[Ta, Tb, Tc])),
                             shape=(T, n))
-        self._gather = sp.vstack([D, E1, E2, Avg]).tocsr()
-        self._scatter = sp.hstack([-D.T, Avg.T]).tocsr()
+        self._D = D
+        self._DT = (-D.T).tocsr()
+        self._tri_gather = sp.vstack([E1, E2, Avg]).tocsr()
+        self._tri_scatter = Avg.T.tocsr()
         self._E, self._T = E, T
-        # reduced mass of each spring and its dashpot
+        # state as one (N, 6) array so that one sparse product gathers x and v
+        self._state = np.zeros((n, 6))
+        self._state[:, :3] = self.x
+        self._state[:, 3:] = self.v
+        self.x = self._state[:, :3]
+        self.v = self._state[:, 3:]
+        self._k_comp = self.spring_k * self.params.compression
+        # flat indices of the 3x3 blocks (i,i), (j,j), (i,j), (j,i) of every spring
+        r3 = np.arange(3)
+        def blocks(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            rows = 3 * a[:, None, None] + r3[None, :, None]
+            cols = 3 * b[:, None, None] + r3[None, None, :]
+            return (rows * (3 * n) + cols).reshape(-1, 9)
+        self._blk_index = np.concatenate([blocks(i, i), blocks(j, j), blocks(i, j), blocks(j, i)]).ravel()
+        self._diag = np.arange(3 * n)
+        self._eye = np.eye(3)
+        self._update_masses()
+
+    def _update_masses(self) -> None:
+        self.mass = self.sheet_mass.copy()
+        if self.line_particle.size:
+            self.mass[self.line_particle] += self.params.knot_mass
+        i, j = self.springs[:, 0], self.springs[:, 1]
         mi, mj = self.mass[i], self.mass[j]
         mu = mi * mj / (mi + mj)
         self.spring_c = 2.0 * self.params.damping_ratio * np.sqrt(self.spring_k * mu)
-        self._k_comp = self.spring_k * self.params.compression
-        self._update_inv_mass()
-
-    def _update_inv_mass(self) -> None:
         self.inv_mass = np.where(self.pinned, 0.0, 1.0 / self.mass)
         self._gravity = np.zeros_like(self.x)
         self._gravity[:, 2] = -self.mass * self.params.g
-        kl = self.params.line_stiffness
-        mline = self.mass[self.line_particle] if self.line_particle.size else np.zeros(0)
-        self.line_c = 2.0 * self.params.line_damping_ratio * np.sqrt(kl * mline)
+        mline = self.mass[self.line_particle]
+        self.line_c = 2.0 * self.params.line_damping_ratio * np.sqrt(self.params.line_stiffness * mline)
 
     def pin(self, particles: Sequence[int]) -> None:
         """Fix particles in place (infinite mass); used by tests and demos."""
         self.pinned[np.asarray(particles, dtype=np.int64)] = True
         self.v[self.pinned] = 0.0
-        self._update_inv_mass()
+        self._update_masses()
 
     def attach(self, particle: int, length: float, anchor: Optional[ArrayLike] = None) -> int:
-        """Tie ``particle`` to a new anchor with a line of ``length`` (m).
-        Returns the line index (the anchor index of :meth:`set_anchors`)."""
+        """Tie ``particle`` to a new anchor with a line of ``length`` (m); the
+        anchor starts ``length`` above the particle unless given.  Returns the
+        line index (the anchor's row in :meth:`set_anchors`)."""
         particle = int(particle)
         if particle in set(self.line_particle.tolist()):
             raise ValueError(f"particle {particle} already has a line")
@@ -276,7 +302,7 @@ class Cloth:
         self.line_length = np.r_[self.line_length, float(length)]
         self.anchor_pos = np.vstack([self.anchor_pos, a])
         self.anchor_vel = np.vstack([self.anchor_vel, np.zeros(3)])
-        self._update_inv_mass()
+        self._update_masses()
         return len(self.line_particle) - 1
 
     def set_anchors(self, positions: ArrayLike, velocities: Optional[ArrayLike] = None) -> None:
@@ -295,105 +321,204 @@ class Cloth:
         self.anchor_pos = self.anchor_pos + o
 
     # ------------------------------------------------------------ dynamics
-    def stable_substep(self) -> float:
-        """Sub-step used by :meth:`step`: ``safety * 2 / omega_max`` (capped by
-        ``max_substep``) with ``omega_max^2 <= max_p 2 sum_e k_e / m_p``
-        (Gershgorin), damping included through ``(sqrt(1+z^2) - z)``."""
-        n = self.x.shape[0]
-        ksum = np.zeros(n)
-        np.add.at(ksum, self.springs.ravel(), np.repeat(self.spring_k, 2))
-        if self.line_particle.size:
-            np.add.at(ksum, self.line_particle, self.params.line_stiffness)
-        w2 = np.max(np.where(self.pinned, 0.0, 2.0 * ksum / self.mass))
-        if w2 <= 0:
-            return self.params.max_substep
-        z = max(self.params.damping_ratio, self.params.line_damping_ratio)
-        h = self.params.safety * 2.0 / math.sqrt(w2) * (math.sqrt(1 + z * z) - z)
-        return min(h, self.params.max_substep)
-
-    def _forces(self, x: np.ndarray, v: np.ndarray, wind: np.ndarray,
-                anchors: np.ndarray, anchor_vel: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """Total force on each particle and the force of each line on its anchor."""
-        E, T = self._E, self._T
-        Y = self._gather @ np.hstack([x, v])
-        dx = Y[:E, :3]
-        dv = Y[:E, 3:]
-        L = np.sqrt(np.einsum("ij,ij->i", dx, dx))
-        u = dx / L[:, None]
-        ext = L - self.rest
-        s = (np.where(ext > 0.0, self.spring_k, self._k_comp) * ext
-             + self.spring_c * np.einsum("ij,ij->i", dv, u))
-        # aerodynamics per triangle
-        e1 = Y[E:E + T, :3]
-        e2 = Y[E + T:E + 2 * T, :3]
-        vrel = Y[E + 2 * T:, 3:] - wind
+    def aerodynamic_forces(self, wind: Optional[np.ndarray] = None) -> np.ndarray:
+        """Aerodynamic force on every particle (N) for the current state."""
+        T = self._T
+        w = self.wind.velocity if wind is None else wind
+        Y = self._tri_gather @ self._state
+        e1 = Y[:T, :3]
+        e2 = Y[T:2 * T, :3]
+        vrel = Y[2 * T:, 3:] - w
         nrm = np.empty((T, 3))
         nrm[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
         nrm[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
         nrm[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
         twice_area = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
-        nhat = nrm / twice_area[:, None]
+        nhat = nrm / np.maximum(twice_area, 1e-300)[:, None]
         vn = np.einsum("ij,ij->i", vrel, nhat)
         vt = vrel - vn[:, None] * nhat
         vt_mag = np.sqrt(np.einsum("ij,ij->i", vt, vt))
         prm = self.params
         q = -0.25 * prm.air_density * twice_area  # -1/2 rho A
-        f_aero = (q * prm.drag_coefficient * np.abs(vn))[:, None] * nhat * vn[:, None] \
+        f = (q * prm.drag_coefficient * np.abs(vn) * vn)[:, None] * nhat \
             + (q * prm.friction_coefficient * vt_mag)[:, None] * vt
-        F = self._scatter @ np.vstack([s[:, None] * u, f_aero])
-        F += self._gravity
-        # lines
-        on_anchor = np.zeros_like(anchors)
-        if self.line_particle.size:
-            lp = self.line_particle
-            dl = anchors - x[lp]
-            Ll = np.sqrt(np.einsum("ij,ij->i", dl, dl))
-            ul = dl / np.maximum(Ll, 1e-12)[:, None]
-            stretch = Ll - self.line_length
-            rate = np.einsum("ij,ij->i", anchor_vel - v[lp], ul)
-            sl = np.where(stretch > 0.0,
-                          np.maximum(prm.line_stiffness * stretch + self.line_c * rate, 0.0), 0.0)
-            fl = sl[:, None] * ul
-            F[lp] += fl
-            on_anchor = -fl
-        return F, on_anchor
+        return self._tri_scatter @ f
 
-    def step(self, dt: float) -> np.ndarray:
-        """Advance ``dt`` seconds (sub-stepped; anchors move with the
-        velocities given to :meth:`set_anchors`).  Returns the mean force (N)
-        each line exerted on its anchor during the step, shape (K, 3)."""
+    def _spring_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per spring: unit vector u (i -> j), length, effective stiffness and
+        tension (k ext + c rate); positive tension pulls i toward j."""
+        Y = self._D @ self._state
+        dx = Y[:, :3]
+        L = np.sqrt(np.einsum("ij,ij->i", dx, dx))
+        u = dx / L[:, None]
+        ext = L - self.rest
+        k = np.where(ext > 0.0, self.spring_k, self._k_comp)
+        s = k * ext + self.spring_c * np.einsum("ij,ij->i", Y[:, 3:], u)
+        return u, L, k, s
+
+    def spring_forces(self) -> np.ndarray:
+        """Force of the springs (and dashpots) on every particle (N)."""
+        u, _, _, s = self._spring_terms()
+        return self._DT @ (s[:, None] * u)
+
+    def _line_terms(self, anchors: np.ndarray, anchor_vel: np.ndarray):
+        """Per line: unit vector particle -> anchor, length, taut mask, tension."""
+        lp = self.line_particle
+        dl = anchors - self.x[lp]
+        Ll = np.sqrt(np.einsum("ij,ij->i", dl, dl))
+        ul = dl / np.maximum(Ll, 1e-12)[:, None]
+        stretch = Ll - self.line_length
+        taut = stretch > 0.0
+        rate = np.einsum("ij,ij->i", anchor_vel - self.v[lp], ul)
+        t = np.where(taut, np.maximum(self.params.line_stiffness * stretch + self.line_c * rate, 0.0), 0.0)
+        return ul, Ll, taut, t
+
+    def step(self, dt: float, anchor_mass: Optional[ArrayLike] = None,
+             anchor_force: Optional[ArrayLike] = None) -> np.ndarray:
+        """Advance ``dt`` seconds in sub-steps of at most ``params.max_substep``
+        (linearly implicit Euler).  Returns the mean force (N) each line
+        exerted on its anchor during the step, shape (K, 3).
+
+        * Kinematic anchors (default): the anchors move with the velocities
+          given to :meth:`set_anchors`.
+        * Dynamic anchors: with ``anchor_mass`` (K,) the anchors are bodies of
+          those masses, pushed by the constant ``anchor_force`` (K, 3) and by
+          their lines, integrated in the same implicit system as the cloth
+          (monolithic coupling: stable however stiff the lines are).  Their
+          new state is in ``anchor_pos`` / ``anchor_vel``.
+        """
         if dt <= 0:
             raise ValueError("dt must be > 0")
-        if not hasattr(self, "_h") or self._h_key != self._key():
-            self._h = self.stable_substep()
-            self._h_key = self._key()
-        nsub = max(1, int(math.ceil(dt / self._h - 1e-9)))
+        nsub = max(1, int(math.ceil(dt / self.params.max_substep - 1e-9)))
         h = dt / nsub
-        x, v = self.x, self.v
-        inv_m = self.inv_mass[:, None]
         acc = np.zeros_like(self.anchor_pos)
-        a0 = self.anchor_pos
-        av = self.anchor_vel
-        for k in range(nsub):
-            wind = self.wind.advance(h)
-            anchors = a0 + av * (k * h)
-            F, fa = self._forces(x, v, wind, anchors, av)
-            v += (h * inv_m) * F
-            x += h * v
-            acc += fa
-        self.anchor_pos = a0 + av * dt
+        if anchor_mass is not None:
+            am = np.asarray(anchor_mass, dtype=float).reshape(-1)
+            af = (np.zeros_like(self.anchor_pos) if anchor_force is None
+                  else np.asarray(anchor_force, dtype=float).reshape(-1, 3))
+            for _ in range(nsub):
+                wind = self.wind.advance(h)
+                acc += self._implicit_step(h, wind, self.anchor_pos, self.anchor_vel, am, af)
+        else:
+            a0, av = self.anchor_pos, self.anchor_vel
+            for k in range(nsub):
+                wind = self.wind.advance(h)
+                a1 = a0 + av * ((k + 1) * h)
+                acc += self._implicit_step(h, wind, a1, av)
+            self.anchor_pos = a0 + av * dt
         self.time += dt
         return acc / nsub
 
-    def _key(self) -> tuple:
-        return (self.line_particle.size, int(self.pinned.sum()), self.params.line_stiffness,
-                self.params.stiffness, self.params.max_substep, self.params.safety)
+    def _implicit_step(self, h: float, wind: np.ndarray, anchors: np.ndarray,
+                       anchor_vel: np.ndarray, anchor_mass: Optional[np.ndarray] = None,
+                       anchor_force: Optional[np.ndarray] = None) -> np.ndarray:
+        """One backward-Euler step linearised about the current state
+        (Baraff & Witkin 1998): ``(M - h dF/dv - h^2 dF/dx) dv = h (F + h dF/dx v)``.
+        Returns the force of the lines on their anchors at the end of the step."""
+        n = self.x.shape[0]
+        lp = self.line_particle
+        K = lp.size
+        dyn = anchor_mass is not None and K > 0
+        nf = n + K if dyn else n
+        u, L, k, s = self._spring_terms()
+        F = self._DT @ (s[:, None] * u) + self._gravity + self.aerodynamic_forces(wind)
+        # stiffness blocks K_e = k [u u^T + max(1 - r/L, 0) (I - u u^T)]
+        uu = u[:, :, None] * u[:, None, :]
+        geo = np.maximum(1.0 - self.rest / L, 0.0) * k
+        Ke = (k - geo)[:, None, None] * uu + geo[:, None, None] * self._eye
+        Be = (h * h) * Ke + (h * self.spring_c)[:, None, None] * uu
+        # K v: relative velocity pushed through the stiffness blocks
+        Kv = self._DT @ np.einsum("eab,eb->ea", Ke, self._D @ self.v)
+        Bf = Be.reshape(-1, 9)
+        A0 = np.bincount(self._blk_index, weights=np.concatenate([Bf, Bf, -Bf, -Bf]).ravel(),
+                         minlength=9 * n * n).reshape(3 * n, 3 * n)
+        A0[self._diag, self._diag] += np.repeat(self.mass, 3)
+        rhs = np.zeros((nf, 3))
+        rhs[:n] = h * (F + h * Kv)
+        if dyn:
+            A = np.zeros((3 * nf, 3 * nf))
+            A[:3 * n, :3 * n] = A0
+            d = np.arange(3 * n, 3 * nf)
+            A[d, d] += np.repeat(anchor_mass, 3)
+            rhs[n:] = h * anchor_force
+        else:
+            A = A0
+        fixed = np.r_[self.pinned, np.zeros(nf - n, dtype=bool)]
+        free = np.repeat(~fixed, 3) if fixed.any() else None
+        if K == 0:
+            dv = self._solve(A, rhs.ravel(), free).reshape(nf, 3)
+            self.v += dv[:n]
+            self.x += h * self.v
+            return np.zeros((0, 3))
+        # one-sided lines by an active set: a line that is taut or close to it
+        # enters the linear system as a two-sided spring; lines that would end
+        # the step compressed are dropped and the system is solved again
+        va = anchor_vel
+        dl = anchors - self.x[lp]
+        Ll = np.sqrt(np.einsum("ij,ij->i", dl, dl))
+        ul = dl / np.maximum(Ll, 1e-12)[:, None]
+        stretch = Ll - self.line_length
+        rate = np.einsum("ij,ij->i", va - self.v[lp], ul)
+        margin = 2.0 * (self.params.g * h * h + np.linalg.norm(self.v[lp] - va, axis=1) * h)
+        active = stretch > -margin
+        kl = self.params.line_stiffness
+        for _ in range(K + 1):
+            A2 = A.copy()
+            rhs2 = rhs.copy()
+            for q in np.nonzero(active)[0]:
+                p = int(lp[q])
+                uq = np.outer(ul[q], ul[q])
+                g = max(1.0 - self.line_length[q] / Ll[q], 0.0)
+                Kl = kl * ((1 - g) * uq + g * self._eye)
+                Bl = h * h * Kl + h * self.line_c[q] * uq
+                t_lin = kl * stretch[q] + self.line_c[q] * rate[q]
+                sp_ = slice(3 * p, 3 * p + 3)
+                A2[sp_, sp_] += Bl
+                if dyn:
+                    a = n + q
+                    sa = slice(3 * a, 3 * a + 3)
+                    A2[sa, sa] += Bl
+                    A2[sp_, sa] -= Bl
+                    A2[sa, sp_] -= Bl
+                    corr = h * h * (Kl @ (va[q] - self.v[p]))
+                    rhs2[p] += h * t_lin * ul[q] + corr
+                    rhs2[a] -= h * t_lin * ul[q] + corr
+                else:
+                    rhs2[p] += h * t_lin * ul[q] - h * h * (Kl @ self.v[p])
+            dv = self._solve(A2, rhs2.ravel(), free).reshape(nf, 3)
+            v_new = self.v[lp] + dv[lp]
+            x_new = self.x[lp] + h * v_new
+            if dyn:
+                va_new = va + dv[n:]
+                a_new = anchors + h * va_new
+            else:
+                a_new = anchors
+            end_stretch = np.linalg.norm(a_new - x_new, axis=1) - self.line_length
+            drop = active & (end_stretch < 0.0)
+            if not drop.any():
+                break
+            active &= ~drop
+        self.v += dv[:n]
+        self.x += h * self.v
+        if dyn:
+            self.anchor_vel = va + dv[n:]
+            self.anchor_pos = anchors + h * self.anchor_vel
+        ul, _, _, t = self._line_terms(self.anchor_pos if dyn else anchors,
+                                       self.anchor_vel if dyn else anchor_vel)
+        return -t[:, None] * ul
+
+    @staticmethod
+    def _solve(A: np.ndarray, b: np.ndarray, free: Optional[np.ndarray]) -> np.ndarray:
+        if free is None:
+            return np.linalg.solve(A, b)
+        dv = np.zeros_like(b)
+        dv[free] = np.linalg.solve(A[np.ix_(free, free)], b[free])
+        return dv
 
     # ------------------------------------------------------------ diagnostics
     def potential_energy(self, x: Optional[np.ndarray] = None,
                          anchors: Optional[np.ndarray] = None) -> float:
-        """Gravity + springs + lines (J)."""
+        """Gravity + springs (+ the static line penalty) (J)."""
         x = self.x if x is None else x
         anchors = self.anchor_pos if anchors is None else anchors
         d = x[self.springs[:, 1]] - x[self.springs[:, 0]]
@@ -410,21 +535,33 @@ class Cloth:
         return 0.5 * float(np.sum(self.mass[:, None] * self.v ** 2 * (~self.pinned)[:, None]))
 
     def line_forces(self) -> np.ndarray:
-        """Force of each line on its anchor in the current state (N), (K, 3)."""
-        _, fa = self._forces(self.x, self.v, self.wind.velocity, self.anchor_pos, self.anchor_vel)
-        return fa
+        """Quasi-static force of each line on its anchor (N), (K, 3): the sum of
+        all other forces on the tied particle (springs, gravity, aerodynamics),
+        counted only if it pulls away from the anchor while the line is taut
+        (within 0.1 % of its length).  Exact at rest."""
+        if not self.line_particle.size:
+            return np.zeros((0, 3))
+        lp = self.line_particle
+        F = self.spring_forces()[lp] + self._gravity[lp] + self.aerodynamic_forces()[lp]
+        dl = self.anchor_pos - self.x[lp]
+        Ll = np.linalg.norm(dl, axis=1)
+        u = dl / np.maximum(Ll, 1e-12)[:, None]
+        taut = Ll >= self.line_length * (1 - 1e-3) - 1e-9
+        pulls = np.einsum("ij,ij->i", F, u) < 0.0
+        return np.where((taut & pulls)[:, None], F, 0.0)
 
-    def relax(self, tol: float = 1e-12, maxiter: int = 20000) -> float:
+    def relax(self, tol: float = 1e-13, maxiter: int = 20000) -> float:
         """Move the free particles to the static equilibrium (minimum of the
         potential energy for the current anchors), zero the velocities and
-        return the final energy.  Uses L-BFGS on the exact gradient."""
+        return the final energy.  Uses L-BFGS on the exact gradient; the lines
+        are stiff one-sided penalty springs (``params.line_stiffness``)."""
         free = ~self.pinned
         x_fixed = self.x.copy()
+        kl = self.params.line_stiffness
 
         def fun(z: np.ndarray) -> tuple[float, np.ndarray]:
             x = x_fixed.copy()
             x[free] = z.reshape(-1, 3)
-            # conservative forces only: no damping, no aerodynamics
             d = x[self.springs[:, 1]] - x[self.springs[:, 0]]
             L = np.linalg.norm(d, axis=1)
             ext = L - self.rest
@@ -439,11 +576,11 @@ class Cloth:
                 Ll = np.linalg.norm(dl, axis=1)
                 st = np.maximum(Ll - self.line_length, 0.0)
                 np.add.at(grad, self.line_particle,
-                          -(self.params.line_stiffness * st / np.maximum(Ll, 1e-12))[:, None] * dl)
+                          -(kl * st / np.maximum(Ll, 1e-12))[:, None] * dl)
             return self.potential_energy(x), grad[free].ravel()
 
         res = minimize(fun, self.x[free].ravel(), jac=True, method="L-BFGS-B",
-                       options={"ftol": tol, "gtol": 1e-10, "maxiter": maxiter, "maxcor": 30})
+                       options={"ftol": tol, "gtol": 1e-11, "maxiter": maxiter, "maxcor": 30})
         self.x[free] = res.x.reshape(-1, 3)
         self.v[:] = 0.0
         return float(res.fun)

@@ -124,6 +124,22 @@ class CrazyflieBody:
         self._yaw_sp = None
         self._yaw_rate_sp = float(yaw_rate)
 
+    def start_hovering(self, external_force: Optional[ArrayLike] = None) -> None:
+        """Motors on, holding the current position, with the thrust and the
+        velocity-loop integral already balancing gravity and the constant
+        ``external_force`` (N): an airborne start without a transient."""
+        p = self.params
+        f = np.zeros(3) if external_force is None else np.asarray(external_force, float).reshape(3)
+        self.motors_on = True
+        self._mode = "position"
+        self._pos_sp = self.position.copy()
+        self._vel_ff = np.zeros(3)
+        self._yaw_sp = self.yaw
+        a = -f / p.mass  # acceleration the loop must add to cancel f
+        ki = np.array([p.ki_vel_xy, p.ki_vel_xy, p.ki_vel_z])
+        self._integral = np.clip(a / ki, -p.integral_limit, p.integral_limit)
+        self._thrust_vec = p.mass * (ki * self._integral + np.array([0.0, 0.0, p.g]))
+
     def stop(self) -> None:
         """Cut the motors: no thrust until the next setpoint (the body falls)."""
         self.motors_on = False
@@ -186,18 +202,20 @@ class CrazyflieBody:
                                      -p.integral_limit, p.integral_limit)
         return np.array([txy[0], txy[1], tz]), saturated
 
-    def step(self, dt: float, external_force: Optional[ArrayLike] = None) -> None:
-        """Advance ``dt`` seconds; ``external_force`` (N, world frame) acts on the body."""
+    def controller_force(self, dt: float) -> np.ndarray:
+        """Run the on-board controller for ``dt`` seconds and return the force
+        (N) it applies with gravity and drag: ``thrust - c_d v - M g e_z``.
+        Updates ``thrust``, ``thrust_saturated`` and ``yaw``.  Used by
+        :meth:`step` and by simulators that integrate the body themselves
+        (:class:`pybuzz.physics.scene.FabricScene`)."""
         if dt <= 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         p = self.params
-        f_ext = np.zeros(3) if external_force is None else np.asarray(external_force, float).reshape(3)
         if self.motors_on:
             cmd, sat = self._commanded_thrust(dt)
             alpha = 1.0 - math.exp(-dt / p.attitude_tau) if p.attitude_tau > 0 else 1.0
             self._thrust_vec += alpha * (cmd - self._thrust_vec)
             self.thrust_saturated = sat
-            # yaw
             if self._yaw_sp is not None:
                 e = (self._yaw_sp - self.yaw + math.pi) % (2 * math.pi) - math.pi
                 rate = p.k_yaw * e
@@ -209,8 +227,23 @@ class CrazyflieBody:
             self._thrust_vec[:] = 0.0
             self.thrust_saturated = False
         self.thrust = float(np.linalg.norm(self._thrust_vec))
-        force = self._thrust_vec + f_ext - p.drag * self.velocity
+        force = self._thrust_vec - p.drag * self.velocity
         force[2] -= p.mass * p.g
+        return force
+
+    def apply_ground(self) -> None:
+        """Keep the body on or above the ground plane (stops it on contact)."""
+        gz = self.params.ground_z
+        if gz is not None and self.position[2] < gz:
+            self.position[2] = gz
+            self.velocity[:] = 0.0
+
+    def step(self, dt: float, external_force: Optional[ArrayLike] = None) -> None:
+        """Advance ``dt`` seconds; ``external_force`` (N, world frame) acts on the body."""
+        p = self.params
+        force = self.controller_force(dt)
+        if external_force is not None:
+            force = force + np.asarray(external_force, float).reshape(3)
         gz = p.ground_z
         if gz is not None and self.position[2] <= gz + 1e-9 and force[2] <= 0.0:
             # resting on the ground: the normal force cancels the downward push,
@@ -222,9 +255,7 @@ class CrazyflieBody:
         # semi-implicit Euler
         self.velocity += force / p.mass * dt
         self.position += self.velocity * dt
-        if gz is not None and self.position[2] < gz:
-            self.position[2] = gz
-            self.velocity[:] = 0.0
+        self.apply_ground()
         self.time += dt
 
     def __repr__(self) -> str:

@@ -419,6 +419,9 @@ class EmulatedCrazyflie:
         if PRIORITY_CRTP < self.priority:
             return
         self.priority = PRIORITY_CRTP
+        # as commander.c: an accepted low-level setpoint sends the high-level
+        # planner to idle, so it starts over from the current state next time
+        self.plan = None
         yaw_rate = math.radians(sp.yaw_rate)
         if sp.kind == "position":
             new = _Setpoint("position", np.array([sp.x, sp.y, sp.z]), yaw=math.radians(sp.yaw))

@@ -1,0 +1,1 @@
+"""Experiments reproduced with PyBuzz (emulated or real flights)."""

@@ -1,0 +1,116 @@
+"""``pybuzz swarm`` (pybuzz.hub.cli): layouts, kinematics, logs, saved trajectories."""
+from __future__ import annotations
+
+import argparse
+import io
+import os
+
+import numpy as np
+import pytest
+
+from pybuzz.hub.cli import Kinematics, add_parser, layout_positions, run
+
+from hub_helpers import SCRIPTS
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="pybuzz")
+    sub = parser.add_subparsers(dest="command")
+    add_parser(sub)
+    return parser.parse_args(["swarm", *argv])
+
+
+def _run(*argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    rc = run(_args(*argv), stdout=out, stderr=err)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def test_parser_defaults():
+    a = _args("x.bzz")
+    assert (a.robots, a.steps, a.comm_range, a.layout, a.seed, a.save, a.unit) == \
+        (50, 500, 1.5, "grid", 1, None, "m")
+    assert a.func is run
+
+
+def test_layouts():
+    rng = np.random.default_rng(0)
+    g = layout_positions(5, "grid", 2.0, rng)
+    assert g[:, :2].tolist() == [[0, 0], [2, 0], [4, 0], [0, 2], [2, 2]]
+    assert layout_positions(3, "line", 1.0, rng, altitude=1.5).tolist() == \
+        [[0, 0, 1.5], [1, 0, 1.5], [2, 0, 1.5]]
+    r = layout_positions(100, "random", 1.0, rng)
+    assert r.shape == (100, 3) and r[:, :2].max() <= 10.0 and r[:, 2].max() == 0
+    with pytest.raises(ValueError, match="unknown layout"):
+        layout_positions(3, "ring", 1.0, rng)
+
+
+def test_kinematics_goto_and_velocity():
+    k = Kinematics(np.zeros((2, 3)), dt=0.5, max_speed=1.0, scale=100.0)   # cm scripts
+    k.command(0, [("goto", (30.0, 40.0))])        # 0.5 m away: reached in one step
+    k.command(1, [("velocity", (0.0, 400.0))])    # 4 m/s: clipped to 1 m/s
+    k.advance()
+    assert k.pos[0].tolist() == pytest.approx([0.3, 0.4, 0])
+    assert k.pos[1].tolist() == pytest.approx([0, 0.5, 0])
+    k.command(0, [("goto", (300.0, 0.0))])
+    k.advance()
+    k.advance()
+    assert k.pos[0].tolist() == pytest.approx([1.3, 0.4, 0])
+    assert k.pos[1].tolist() == pytest.approx([0, 1.5, 0])
+
+
+def test_log_lines_are_prefixed_and_summary_printed(tmp_path):
+    script = tmp_path / "hello.bzz"
+    script.write_text('t = 0\nfunction init() {}\n'
+                      'function step() { t = t + 1  if (t == 2) log("n=", neighbors.count()) }\n')
+    rc, out, err = _run(str(script), "--robots", "3", "--steps", "3", "--layout", "line",
+                        "--range", "1.5", "--spacing", "1.0", "--no-progress")
+    assert rc == 0
+    assert out == "[R0] n=1\n[R1] n=2\n[R2] n=1\n"
+    assert err == ("pybuzz swarm: 3 robots, 3 steps, 0 failed; messages sent 0, "
+                   "delivered 0, dropped 0, oversized 0\n")
+
+
+def test_plain_progress_fallback(tmp_path):
+    script = tmp_path / "idle.bzz"
+    script.write_text("function init() {}\nfunction step() {}\n")
+    rc, out, err = _run(str(script), "--robots", "2", "--steps", "20")
+    assert rc == 0 and out == ""
+    assert err.splitlines()[:2] == ["step 2/20", "step 4/20"]
+    assert "step 20/20" in err
+
+
+def test_flocking_saves_trajectories(tmp_path):
+    npz = tmp_path / "traj.npz"
+    rc, out, err = _run(os.path.join(SCRIPTS, "flocking.bzz"), "--robots", "12", "--steps", "30",
+                        "--layout", "random", "--seed", "4", "--save", str(npz), "--no-progress")
+    assert rc == 0, err
+    d = np.load(npz)
+    assert d["positions"].shape == (31, 12, 3) and d["ids"].tolist() == list(range(12))
+    assert float(d["dt"]) == 0.1
+    assert not np.array_equal(d["positions"][0], d["positions"][-1])    # they moved
+    step = np.linalg.norm(np.diff(d["positions"], axis=0), axis=2)
+    assert step.max() <= 0.5 * 0.1 + 1e-9                              # max speed x dt
+    csv = tmp_path / "traj.csv"
+    rc2, _, _ = _run(os.path.join(SCRIPTS, "flocking.bzz"), "--robots", "12", "--steps", "30",
+                     "--layout", "random", "--seed", "4", "--save", str(csv), "--no-progress")
+    rows = csv.read_text().splitlines()
+    assert rc2 == 0 and rows[0] == "step,time,robot,x,y,z" and len(rows) == 1 + 31 * 12
+    last = np.array([[float(v) for v in r.split(",")[3:]] for r in rows[-12:]])
+    np.testing.assert_allclose(last, d["positions"][-1], rtol=1e-7)     # same seed, same run
+
+
+def test_failed_robot_gives_status_1(tmp_path):
+    script = tmp_path / "bad.bzz"
+    script.write_text("function init() {}\nfunction step() { if (id == 1) nothere() }\n")
+    rc, out, err = _run(str(script), "--robots", "2", "--steps", "2", "--no-progress")
+    assert rc == 1
+    assert err.splitlines() == [
+        f"[R1] step 1 (step): {script}:2:31: type mismatch: expected closure, got nil",
+        "pybuzz swarm: 2 robots, 2 steps, 1 failed; messages sent 0, delivered 0, "
+        "dropped 0, oversized 0"]
+
+
+def test_usage_errors():
+    assert _run("x.bzz", "--robots", "0")[0] == 2
+    assert _run("x.bzz", "--save", "out.txt")[0] == 2

@@ -1,0 +1,215 @@
+"""Geometry, channel model, pose injection, hook outputs and stats of the hub."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import pybuzz
+from pybuzz.hub import ChannelModel, HubStats, neighbor_graph
+from pybuzz.hub.geometry import relative_bearing
+
+from hub_helpers import line_positions
+
+
+# ------------------------------------------------------------- geometry
+def test_neighbor_graph_rows_are_sorted_by_robot_id():
+    pos = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [5.0, 5.0, 0]])
+    g = neighbor_graph(pos, 1.5, ids=[30, 10, 20, 40])
+    assert g.ptr.tolist() == [0, 2, 4, 6, 6]
+    assert g.indices.tolist() == [1, 2, 2, 0, 1, 0]   # ids 10,20 | 20,30 | 10,30
+    assert g.rows().tolist() == [0, 0, 1, 1, 2, 2]
+    assert g.distance[:2].tolist() == [1.0, 1.0]
+
+
+def test_range_is_inclusive_and_symmetric():
+    pos = line_positions(3, spacing=1.5)
+    g = neighbor_graph(pos, 1.5)
+    assert g.indices.tolist() == [1, 0, 2, 1]
+    assert neighbor_graph(pos, 1.4999).nnz == 0
+
+
+def test_azimuth_elevation_in_the_observer_frame():
+    d, a, e = relative_bearing(np.array([[1.0, 0, 0], [0, 1.0, 0], [-1.0, -0.0, 0],
+                                         [0, -2.0, 0], [1.0, 0, 1.0]]))
+    assert d.tolist() == pytest.approx([1, 1, 1, 2, math.sqrt(2)])
+    assert a.tolist() == pytest.approx([0, math.pi / 2, math.pi, -math.pi / 2, 0])
+    assert a[2] == math.pi        # (-pi, pi]: never -pi
+    assert e.tolist() == pytest.approx([0, 0, 0, 0, math.pi / 4])
+
+
+def test_heading_rotates_the_frame():
+    pos = np.array([[0.0, 0, 0], [0.0, 1.0, 0]])
+    g = neighbor_graph(pos, 2.0, headings=[math.pi / 2, 0.0])
+    # robot 0 faces +y: robot 1 straight ahead; robot 1 faces +x: robot 0 on its right
+    assert g.azimuth.tolist() == pytest.approx([0.0, -math.pi / 2])
+
+
+def test_unit_centimetres_in_neighbors_poses():
+    script = """
+function init() {}
+function step() { d = neighbors.get(1).distance  az = neighbors.get(1).azimuth }
+"""
+    for unit, want in (("m", 1.25), ("cm", 125.0)):
+        hub = pybuzz.CommHub(comm_range=2.0, unit=unit)
+        (vm, _) = hub.spawn([0, 1], script)
+        hub.step(np.array([[0.0, 0, 0], [0.0, -1.25, 0]]))
+        assert vm.globals["d"] == pytest.approx(want)
+        assert vm.globals["az"] == pytest.approx(-math.pi / 2)
+        hub.close()
+
+
+def test_bad_positions_are_rejected():
+    with pytest.raises(ValueError, match="must be finite"):
+        neighbor_graph(np.array([[0.0, np.nan, 0]]), 1.0)
+    with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
+        neighbor_graph(np.zeros((3, 4)), 1.0)
+
+
+# -------------------------------------------------------------- channel
+def test_noise_is_seeded_and_reproducible():
+    pos = np.random.default_rng(0).uniform(0, 3, (20, 3))
+    g = neighbor_graph(pos, 1.5)
+    a = ChannelModel(range_noise=0.05, bearing_noise=0.1, seed=5).perturb(
+        g.distance, g.azimuth, g.elevation)
+    b = ChannelModel(range_noise=0.05, bearing_noise=0.1, seed=5).perturb(
+        g.distance, g.azimuth, g.elevation)
+    c = ChannelModel(range_noise=0.05, bearing_noise=0.1, seed=6).perturb(
+        g.distance, g.azimuth, g.elevation)
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    assert not np.array_equal(a[0], c[0])
+    assert np.all(a[0] >= 0)
+    assert np.all((a[1] > -math.pi) & (a[1] <= math.pi))
+    assert np.all(np.abs(a[2]) <= math.pi / 2)
+    assert 0.02 < np.std(a[0] - g.distance) < 0.08
+    z = ChannelModel().perturb(g.distance, g.azimuth, g.elevation)
+    assert np.array_equal(z[0], g.distance) and np.array_equal(z[1], g.azimuth)
+
+
+def test_channel_validation():
+    with pytest.raises(ValueError, match="loss must be in"):
+        ChannelModel(loss=1.5)
+    with pytest.raises(ValueError, match="latency must be an integer"):
+        ChannelModel(latency=-1)
+    with pytest.raises(ValueError, match="budget must be"):
+        ChannelModel(budget=3)
+
+
+def test_noisy_hub_runs_are_reproducible():
+    script = "function init() {}\nfunction step() { s = neighbors.reduce(function(r, d, a) { return a + d.distance }, 0.0) }"
+    pos = np.random.default_rng(1).uniform(0, 3, (10, 3))
+    out = []
+    for seed in (9, 9):
+        hub = pybuzz.CommHub(comm_range=1.5, channel=ChannelModel(range_noise=0.1, seed=seed))
+        vms = hub.spawn(range(10), script)
+        hub.step(pos)
+        hub.step(pos)
+        out.append([vm.globals["s"] for vm in vms])
+        hub.close()
+    assert out[0] == out[1]
+
+
+# ------------------------------------------------------ pose and hooks
+def test_pose_global_is_rebuilt_each_step(lines):
+    script = """
+old = nil
+function init() {}
+function step() {
+  log(pose.position.x, " ", pose.position.y, " ", pose.position.z, " ", pose.orientation.yaw,
+      " ", pose.orientation.pitch, " ", pose.orientation.roll, " ", old == pose)
+  old = pose
+}
+"""
+    hub = pybuzz.CommHub(comm_range=1.0, log=lines)
+    hub.spawn([4], script)
+    hub.step(np.array([[1.5, -2.0, 0.25]]), headings=[0.5])
+    hub.step(np.array([[2.5, 0.0, 0.0]]), headings=np.array([[1.0, 0.25, -0.5]]))
+    assert lines.lines == ["[R4] 1.500000 -2.000000 0.250000 0.500000 0.000000 0.000000 0",
+                           "[R4] 2.500000 0.000000 0.000000 1.000000 0.250000 -0.500000 0"]
+
+
+def test_pose_can_be_turned_off():
+    hub = pybuzz.CommHub(comm_range=1.0, pose=False)
+    (vm,) = hub.spawn([1], "function init() {}\nfunction step() { p = pose }")
+    hub.step(np.zeros((1, 3)))
+    assert "p" not in vm.globals
+
+
+def test_hook_calls_are_readable_after_the_step():
+    script = """
+t = 0
+function init() {}
+function step() {
+  t = t + 1
+  if (id == 1) goto(1.5, t)
+  if (id == 2) { velocity(0.5, -1, 2)  goto({.x = 1, .y = "a"}) }
+}
+"""
+    hub = pybuzz.CommHub(comm_range=1.0)
+    hub.spawn([1, 2, 3], script)
+    hub.step(line_positions(3))
+    assert hub.outputs == {1: [("goto", (1.5, 1))],
+                           2: [("velocity", (0.5, -1, 2)), ("goto", ({"x": 1, "y": "a"},))],
+                           3: []}
+    hub.step(line_positions(3))
+    assert hub.outputs[1] == [("goto", (1.5, 2))]
+    np.testing.assert_array_equal(hub.last_call("goto", 2),
+                                  [[1.5, 2.0], [np.nan, np.nan], [np.nan, np.nan]])
+    np.testing.assert_array_equal(hub.last_call("velocity", 3)[1], [0.5, -1, 2])
+
+
+def test_script_defined_hook_names_are_left_alone(lines):
+    script = """
+function goto(x, y) { log("my goto ", x, y) }
+function init() {}
+function step() { goto(1, 2) }
+"""
+    hub = pybuzz.CommHub(comm_range=1.0, log=lines)
+    hub.spawn([1], script)
+    hub.step(np.zeros((1, 3)))
+    assert lines.lines == ["[R1] my goto 12"]
+    assert hub.outputs == {1: []}
+
+
+def test_custom_hooks():
+    hub = pybuzz.CommHub(comm_range=1.0, hooks=("set_led",))
+    (vm,) = hub.spawn([1], "function init() {}\nfunction step() { set_led(255, 0, 0) }")
+    hub.step(np.zeros((1, 3)))
+    assert hub.outputs == {1: [("set_led", (255, 0, 0))]}
+    assert "goto" not in vm.globals
+
+
+# ---------------------------------------------------------------- stats
+def test_stats_accumulate():
+    a = HubStats(step=1, robots=3, active=3, sent=2, delivered=4, hub_time=0.5)
+    b = HubStats(step=2, robots=2, active=1, sent=1, dropped=3, hub_time=0.25)
+    a.accumulate(b)
+    assert (a.step, a.robots, a.active, a.sent, a.delivered, a.dropped, a.hub_time) == \
+        (2, 2, 1, 3, 4, 3, 0.75)
+    assert a.as_dict()["sent"] == 3
+
+
+def test_stats_of_a_step():
+    script = """
+function init() {}
+function step() { neighbors.broadcast("x", 1) }
+"""
+    hub = pybuzz.CommHub(comm_range=1.5)
+    hub.spawn(range(4), script)
+    s1 = hub.step(line_positions(4))
+    s2 = hub.step(line_positions(4))
+    assert (s1.step, s1.robots, s1.active, s1.links, s1.sent, s1.delivered) == (1, 4, 4, 6, 4, 0)
+    assert (s2.sent, s2.delivered, s2.bytes_sent, s2.bytes_delivered) == (4, 6, 40, 60)
+    assert hub.totals.sent == 8 and hub.step_count == 2
+    assert s2.hub_time > 0 and s2.vm_time > 0
+
+
+def test_spawn_shares_one_module():
+    hub = pybuzz.CommHub()
+    vms = hub.spawn(3, "function init() {}\nfunction step() {}")
+    assert hub.ids == [0, 1, 2]
+    assert len({id(vm.bytecode) for vm in vms}) == 1
+    hub.close()
+    assert all(vm.closed for vm in vms) and len(hub) == 0
