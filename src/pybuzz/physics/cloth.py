@@ -462,29 +462,29 @@ class Cloth:
         margin = 2.0 * (self.params.g * h * h + np.linalg.norm(self.v[lp] - va, axis=1) * h)
         active = stretch > -margin
         kl = self.params.line_stiffness
+        g = np.maximum(1.0 - self.line_length / np.maximum(Ll, 1e-12), 0.0)
+        uq = ul[:, :, None] * ul[:, None, :]
+        Kl = kl * ((1 - g)[:, None, None] * uq + g[:, None, None] * self._eye)
+        Bl = (h * h) * Kl + (h * self.line_c)[:, None, None] * uq
+        t_lin = (kl * stretch + self.line_c * rate)[:, None] * ul
+        ipp, iaa, ipa, iap = self._line_index(n, dyn)
+        if dyn:
+            corr = (h * h) * np.einsum("qab,qb->qa", Kl, va - self.v[lp])
+        else:
+            corr = -(h * h) * np.einsum("qab,qb->qa", Kl, self.v[lp])
         for _ in range(K + 1):
             A2 = A.copy()
+            A2f = A2.reshape(-1)
             rhs2 = rhs.copy()
-            for q in np.nonzero(active)[0]:
-                p = int(lp[q])
-                uq = np.outer(ul[q], ul[q])
-                g = max(1.0 - self.line_length[q] / Ll[q], 0.0)
-                Kl = kl * ((1 - g) * uq + g * self._eye)
-                Bl = h * h * Kl + h * self.line_c[q] * uq
-                t_lin = kl * stretch[q] + self.line_c[q] * rate[q]
-                sp_ = slice(3 * p, 3 * p + 3)
-                A2[sp_, sp_] += Bl
-                if dyn:
-                    a = n + q
-                    sa = slice(3 * a, 3 * a + 3)
-                    A2[sa, sa] += Bl
-                    A2[sp_, sa] -= Bl
-                    A2[sa, sp_] -= Bl
-                    corr = h * h * (Kl @ (va[q] - self.v[p]))
-                    rhs2[p] += h * t_lin * ul[q] + corr
-                    rhs2[a] -= h * t_lin * ul[q] + corr
-                else:
-                    rhs2[p] += h * t_lin * ul[q] - h * h * (Kl @ self.v[p])
+            act = np.nonzero(active)[0]
+            Ba = Bl[act].reshape(-1)
+            A2f[ipp[act].ravel()] += Ba
+            rhs2[lp[act]] += h * t_lin[act] + corr[act]
+            if dyn:
+                A2f[iaa[act].ravel()] += Ba
+                A2f[ipa[act].ravel()] -= Ba
+                A2f[iap[act].ravel()] -= Ba
+                rhs2[n + act] -= h * t_lin[act] + corr[act]
             dv = self._solve(A2, rhs2.ravel(), free).reshape(nf, 3)
             v_new = self.v[lp] + dv[lp]
             x_new = self.x[lp] + h * v_new
@@ -506,6 +506,28 @@ class Cloth:
         ul, _, _, t = self._line_terms(self.anchor_pos if dyn else anchors,
                                        self.anchor_vel if dyn else anchor_vel)
         return -t[:, None] * ul
+
+    def _line_index(self, n: int, dyn: bool) -> tuple[np.ndarray, ...]:
+        """Flat indices (K, 9) of the 3x3 blocks (p,p), (a,a), (p,a), (a,p) of
+        every line in the (dynamic-anchor) system matrix."""
+        key = (n, self.line_particle.size, dyn, tuple(self.line_particle.tolist()))
+        cache = getattr(self, "_line_index_cache", None)
+        if cache is not None and cache[0] == key:
+            return cache[1]
+        K = self.line_particle.size
+        nf = n + K if dyn else n
+        r3 = np.arange(3)
+
+        def blk(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            rows = 3 * a[:, None, None] + r3[None, :, None]
+            cols = 3 * b[:, None, None] + r3[None, None, :]
+            return (rows * (3 * nf) + cols).reshape(-1, 9)
+
+        p = self.line_particle
+        a = n + np.arange(K)
+        out = (blk(p, p), blk(a, a), blk(p, a), blk(a, p))
+        self._line_index_cache = (key, out)
+        return out
 
     @staticmethod
     def _solve(A: np.ndarray, b: np.ndarray, free: Optional[np.ndarray]) -> np.ndarray:
