@@ -339,20 +339,25 @@ int bvm_truthy(bvm_value v) { return bvmV_truthy(v); }
 
 /* ----------------------------------------------------------- globals */
 int bvm_set_global(bvm_vm *vm, const char *name, bvm_value v) {
-  bvm_str *s = bvmS_intern(vm, name, strlen(name), 1);
+  bvm_str *s;
+  if (name == NULL) name = "";
+  if (v == BVMV_ABSENT) v = BVMV_NIL;
+  s = bvmS_intern(vm, name, strlen(name), 1);
   if (s == NULL) return (int)vm->err_code;
   return bvmH_set(vm, vm->globals, bvmS_val(s), v);
 }
 
 bvm_value bvm_get_global(bvm_vm *vm, const char *name) {
-  bvm_str *s = bvmS_find(vm, name, strlen(name));
+  bvm_str *s = name == NULL ? NULL : bvmS_find(vm, name, strlen(name));
   return s == NULL ? BVMV_NIL : bvmH_get(vm->globals, bvmS_val(s));
 }
 
 bvm_value bvm_globals_table(bvm_vm *vm) { return bvmH_val(vm->globals); }
 
 int bvm_register(bvm_vm *vm, const char *name, bvm_native_fn fn, void *ud) {
-  bvm_value c = bvm_native(vm, name, fn, ud);
+  bvm_value c;
+  if (name == NULL) name = "";
+  c = bvm_native(vm, name, fn, ud);
   if (c == BVMV_NIL) return vm->err_code ? (int)vm->err_code : BVM_ERR_MEMORY;
   return bvm_set_global(vm, name, c);
 }

@@ -92,6 +92,7 @@ enum {
   BVM_XOP_CJ_L, BVM_XOP_CJ_I, BVM_XOP_CJ_K,       /* X; B; CMP; JUMPZ|JUMPNZ t */
   BVM_XOP_LS,                     /* LLOAD a; PUSHS s */
   BVM_XOP_GETF,                   /* LLOAD a; PUSHS s; TGET (field of a local) */
+  BVM_XOP_GGETF,                  /* GLOAD g; PUSHS s; TGET (field of a global: math.abs) */
   BVM_XOP__END
 };
 

@@ -267,14 +267,18 @@ static int is_arith(uint32_t op) {
 static int is_cmp(uint32_t op) { return op >= BVM_OP_EQ && op <= BVM_OP_GTE; }
 
 /* Superinstruction starting at word p (before end), its length in *len; 0 if none. */
-static uint32_t xmatch(const uint32_t *c, uint32_t p, uint32_t end, uint32_t x, uint32_t *len) {
+static uint32_t xmatch(const uint32_t *c, uint32_t p, uint32_t end, uint32_t *len) {
   uint32_t o0 = c[p] & 0xFFu, o1, o2, o3, bk;
-  (void)x;
   if (p + 1 >= end) return 0;
   o1 = c[p + 1] & 0xFFu;
   if (is_arith(o0) && o1 == BVM_OP_LSTORE) {
     *len = 2;
     return BVM_XOP_OPST;
+  }
+  if (o0 == BVM_OP_GLOAD && o1 == BVM_OP_PUSHS && p + 2 < end &&
+      (c[p + 2] & 0xFFu) == BVM_OP_TGET) {
+    *len = 3;
+    return BVM_XOP_GGETF;
   }
   if (o0 != BVM_OP_LLOAD) return 0;
   if (o1 == BVM_OP_PUSHS) {
@@ -328,8 +332,7 @@ static int build_xcode(bvm_module *m) {
     return -1;
   }
   memcpy(m->xcode, m->code, sizeof(uint32_t) * m->ncode);
-#ifdef BVM_NO_SUPERINSTR
-  m->nfuncs += 0;
+#ifdef BVM_NO_SUPERINSTR /* testing: run the plain instructions */
   fi = m->nfuncs;
 #else
   fi = 0;
@@ -339,7 +342,7 @@ static int build_xcode(bvm_module *m) {
     uint32_t p;
     cost[f->end] = 0;
     for (p = f->end; p-- > f->start;) {
-      uint32_t len = 1, xop = xmatch(m->code, p, f->end, 0, &len);
+      uint32_t len = 1, xop = xmatch(m->code, p, f->end, &len);
       cost[p] = 1 + cost[p + 1];
       pick[p] = 0;
       if (xop != 0 && 1 + cost[p + len] <= cost[p]) {

@@ -316,6 +316,7 @@ bvm_value bvm_table_new(bvm_vm *vm) {
 
 static int put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v, int bind) {
   if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);
+  if (v == BVMV_ABSENT) v = BVMV_NIL;
   if (!bvmH_checkkey(vm, k)) return BVM_ERR_TYPE;
   if (bind && bvmV_isclosure(v)) {
     int rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
@@ -343,6 +344,7 @@ int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out) {
 int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v) {
   bvm_str *s;
   if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);
+  if (field == NULL) field = "";
   s = bvmS_intern(vm, field, strlen(field), 1);
   if (s == NULL) return vm->err_code ? (int)vm->err_code : BVM_ERR_MEMORY;
   return put(vm, t, bvmS_val(s), v, 1);
@@ -350,7 +352,7 @@ int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v)
 
 bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field) {
   bvm_str *s;
-  if (!bvmV_istable(t)) return BVMV_NIL;
+  if (!bvmV_istable(t) || field == NULL) return BVMV_NIL;
   s = bvmS_find(vm, field, strlen(field));
   if (s == NULL) return BVMV_NIL;
   return bvmH_get(bvmH_of(t), bvmS_val(s));

@@ -375,7 +375,7 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
 #undef BVM_OP_LABEL
       &&L_XOP_LLOAD2, &&L_XOP_OPST, &&L_XOP_OP_L, &&L_XOP_OP_I, &&L_XOP_OP_K, &&L_XOP_OPST_L,
       &&L_XOP_OPST_I, &&L_XOP_OPST_K, &&L_XOP_CJ_L, &&L_XOP_CJ_I, &&L_XOP_CJ_K, &&L_XOP_LS,
-      &&L_XOP_GETF,
+      &&L_XOP_GETF, &&L_XOP_GGETF,
   };
 #define CASE(name) L_##name:
 #define XCASE(name) L_XOP_##name:
@@ -873,6 +873,19 @@ redispatch:
   XCASE(GETF) {
     bvm_value t = base[ARG()];
     int32_t i;
+    if (BVM_UNLIKELY(!bvmV_istable(t))) ORIGINAL();
+    i = bvmH_find(bvmH_of(t), kstr[OW(0) >> 8]);
+    *sp++ = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
+    pc += 2;
+    NEXT;
+  }
+  XCASE(GGETF) {
+    uint32_t a = ARG(), c = vm->gcache[a];
+    const bvm_table *g = vm->globals;
+    bvm_value t;
+    int32_t i;
+    if (BVM_UNLIKELY(c == 0) || g->node[c - 1].key != kstr[a]) ORIGINAL();
+    t = g->node[c - 1].val;
     if (BVM_UNLIKELY(!bvmV_istable(t))) ORIGINAL();
     i = bvmH_find(bvmH_of(t), kstr[OW(0) >> 8]);
     *sp++ = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;

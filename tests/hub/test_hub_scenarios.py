@@ -522,3 +522,34 @@ def test_a_vm_closed_by_its_owner_is_reported_not_crashed(make_hub):
         (2, 2, "neighbors", "invalid state: the VM is closed")]
     assert [vms[0].globals["n"], vms[2].globals["n"]] == [3, 3]
     assert vms[0].globals["seen"] == 2      # the body is still there
+
+
+ORDER = """
+t = 0
+function init() {
+  neighbors.listen("o", function(topic, value, sender) { if (id == 0) log("from ", sender) })
+}
+function step() {
+  t = t + 1
+  if (t == 1) neighbors.broadcast("o", id)
+  if (t == 2 and id == 0) {
+    neighbors.foreach(function(rid, data) { log("nbr ", rid, " ", data.distance) })
+  }
+}
+"""
+
+
+def test_reference_orders_of_neighbours_and_senders(make_hub, lines):
+    ids = [0, 1, 3, 21, 40, 11]
+    pos = np.zeros((6, 3))
+    pos[:, 0] = [0.0, 0.1, 0.3, 0.21, 0.4, 0.11]
+    hub = make_hub(comm_range=1.0)
+    hub.spawn(ids, ORDER)
+    hub.step(pos)
+    hub.step(pos)
+    # senders by (id mod 20), ties in queueing order (the hub queues by id);
+    # neighbours.poses iterates bucket id mod 10, then insertion (id) order
+    assert lines.lines == [
+        "[R0] from 40", "[R0] from 1", "[R0] from 21", "[R0] from 3", "[R0] from 11",
+        "[R0] nbr 40 0.400000", "[R0] nbr 1 0.100000", "[R0] nbr 11 0.110000",
+        "[R0] nbr 21 0.210000", "[R0] nbr 3 0.300000"]

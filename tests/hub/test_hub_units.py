@@ -213,3 +213,38 @@ def test_spawn_shares_one_module():
     assert len({id(vm.bytecode) for vm in vms}) == 1
     hub.close()
     assert all(vm.closed for vm in vms) and len(hub) == 0
+
+
+def test_hooks_of_a_removed_robot_stay_callable():
+    hub = pybuzz.CommHub(comm_range=1.0)
+    (vm,) = hub.spawn([1], "function init() {}\nfunction step() { goto(1, 2) }")
+    hub.step(np.zeros((1, 3)))
+    assert hub.outputs == {1: [("goto", (1, 2))]}
+    hub.remove(1)
+    del hub
+    import gc
+    gc.collect()
+    vm.step()          # the recording native outlives the hub: records nothing
+    vm.step()
+    vm.close()
+
+
+def test_latency_change_mid_run_delivers_both_batches():
+    script = """
+t = 0
+got = {}
+function init() { neighbors.listen("t", function(topic, value, sender) { got[value] = t + 1 }) }
+function step() { t = t + 1  neighbors.broadcast("t", t) }
+"""
+    hub = pybuzz.CommHub(comm_range=2.0, channel=ChannelModel(latency=3))
+    vms = hub.spawn([1, 2], script)
+    pos = line_positions(2)
+    hub.step(pos)                  # sent at 1, due at 5
+    hub.step(pos)                  # sent at 2, due at 6
+    hub.channel.latency = 0
+    hub.step(pos)                  # sent at 3, due at 4
+    hub.step(pos)                  # sent at 4, due at 5 (with the one of step 1)
+    hub.step(pos)
+    hub.step(pos)
+    assert dict(vms[0].globals["got"]) == {3: 4, 1: 5, 4: 5, 5: 6, 2: 6}
+    assert hub.totals.delivered == 2 * 5

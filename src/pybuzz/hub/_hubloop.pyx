@@ -317,7 +317,8 @@ cdef class Outbox:
         src = np.ascontiguousarray(src, dtype=np.int32)
         keep = np.ascontiguousarray(keep, dtype=np.uint8)
         if ptr.shape[0] != self.nrows + 1 or src.shape[0] != keep.shape[0] or \
-                (ptr[self.nrows] != src.shape[0]):
+                ptr[0] != 0 or ptr[self.nrows] != src.shape[0] or np.any(np.diff(ptr) < 0) or \
+                (src.shape[0] and (src.min() < 0 or src.max() >= self.nrows)):
             raise ValueError("inconsistent delivery plan")
         self.plan_ptr = ptr
         self.plan_src = src
@@ -365,6 +366,14 @@ cdef class HubLoop:
         cdef BuzzVM bv
         if len(recorders) != n or len(active) != n or len(ids) != n:
             raise ValueError("set_robots: lists of different lengths")
+        for k in range(n):
+            if not isinstance(vms[k], BuzzVM):
+                raise TypeError("set_robots: vms must be BuzzVM objects")
+            if recorders[k] is not None and not isinstance(recorders[k], Recorder):
+                raise TypeError("set_robots: recorders must be Recorder or None")
+            if not 0 <= ids[k] <= 0xFFFF:
+                raise ValueError("set_robots: robot ids must be in 0..65535")
+        self.n = 0
         free(self.raw)
         free(self.ids)
         free(self.active)
@@ -377,7 +386,7 @@ cdef class HubLoop:
             self.n = 0
             raise MemoryError()
         for k in range(n):
-            bv = <BuzzVM?>vms[k]
+            bv = <BuzzVM>vms[k]
             self.raw[k] = bv.vm
             self.ids[k] = <uint16_t>ids[k]
             if bv.vm == NULL:       # closed: kept as an inactive slot
@@ -448,6 +457,11 @@ cdef class HubLoop:
         cdef const uint8_t[::1] in_keep = inbox.plan_keep
         if rows.shape[0] != self.n:
             raise ValueError("rows must have n entries")
+        if inbox.plan_ptr is None:
+            raise ValueError("the outbox has no delivery plan")
+        for k in range(self.n):
+            if rows[k] >= inbox.nrows:
+                raise ValueError("inbox row out of range")
         for k in range(self.n):
             row = rows[k]
             if row < 0 or not self.active[k] or (<BuzzVM>self.vms[k]).vm == NULL:
@@ -480,8 +494,8 @@ cdef class HubLoop:
         ``budget``: packet size in bytes (<= 0: unlimited).
         Errors are appended to :attr:`errors` as ``(slot, stage, exception)``.
         """
-        cdef int n = self.n, k, rc, j
-        cdef int64_t e, e1, m, s_edge, m0, m1
+        cdef int n = self.n, k, rc
+        cdef int64_t e, m, m0, m1
         cdef int32_t row, src
         cdef bvm_vm *vm
         cdef BuzzVM bv
@@ -517,6 +531,9 @@ cdef class HubLoop:
             in_rows = inbox_rows
             if in_rows.shape[0] != n:
                 raise ValueError("inbox_rows must have n entries")
+            for k in range(n):
+                if in_rows[k] >= inbox.nrows:
+                    raise ValueError("inbox row out of range")
         for e in range(nb_idx.shape[0]):
             if nb_idx[e] < 0 or nb_idx[e] >= n:
                 raise ValueError("neighbour index out of range")

@@ -159,48 +159,51 @@ class CrazyflieBody:
         gz = self.params.ground_z
         return gz is not None and self.position[2] <= gz + 1e-9
 
-    def _velocity_setpoint(self) -> np.ndarray:
+    def _velocity_setpoint(self) -> tuple[float, float, float]:
         p = self.params
         if self._mode == "position":
-            v = self._vel_ff.copy()
-            e = self._pos_sp - self.position
-            v[0] += p.k_pos_xy * e[0]
-            v[1] += p.k_pos_xy * e[1]
-            v[2] += p.k_pos_z * e[2]
+            ff, sp, pos = self._vel_ff, self._pos_sp, self.position
+            vx = ff[0] + p.k_pos_xy * (sp[0] - pos[0])
+            vy = ff[1] + p.k_pos_xy * (sp[1] - pos[1])
+            vz = ff[2] + p.k_pos_z * (sp[2] - pos[2])
         else:
-            v = self._vel_sp.copy()
-        vxy = math.hypot(v[0], v[1])
+            vx, vy, vz = (float(c) for c in self._vel_sp)
+        vxy = math.hypot(vx, vy)
         if vxy > p.max_velocity_xy:
-            v[:2] *= p.max_velocity_xy / vxy
-        v[2] = min(max(v[2], -p.max_velocity_z), p.max_velocity_z)
-        return v
+            f = p.max_velocity_xy / vxy
+            vx, vy = vx * f, vy * f
+        vz = min(max(vz, -p.max_velocity_z), p.max_velocity_z)
+        return vx, vy, vz
 
     def _commanded_thrust(self, dt: float) -> tuple[np.ndarray, bool]:
+        """Velocity PI -> thrust vector with altitude priority, tilt and thrust
+        limits; conditional integration (the integral freezes while saturated)."""
         p = self.params
-        v_sp = self._velocity_setpoint()
-        err = v_sp - self.velocity
-        kp = np.array([p.k_vel_xy, p.k_vel_xy, p.k_vel_z])
-        ki = np.array([p.ki_vel_xy, p.ki_vel_xy, p.ki_vel_z])
-        a_cmd = kp * err + ki * self._integral
-        t = p.mass * (a_cmd + np.array([0.0, 0.0, p.g]))
+        sx, sy, sz = self._velocity_setpoint()
+        v, i = self.velocity, self._integral
+        ex, ey, ez = sx - v[0], sy - v[1], sz - v[2]
+        m = p.mass
+        tx = m * (p.k_vel_xy * ex + p.ki_vel_xy * i[0])
+        ty = m * (p.k_vel_xy * ey + p.ki_vel_xy * i[1])
+        tz = m * (p.k_vel_z * ez + p.ki_vel_z * i[2] + p.g)
         t_max = p.max_thrust
         saturated = False
-        tz = t[2]
         if tz > t_max:
             tz, saturated = t_max, True
         elif tz < 0.0:
             tz, saturated = 0.0, True
-        txy = t[:2]
-        nxy = math.hypot(txy[0], txy[1])
+        nxy = math.hypot(tx, ty)
         lim = min(tz * math.tan(p.max_tilt), math.sqrt(max(t_max * t_max - tz * tz, 0.0)))
         if nxy > lim:
-            txy = txy * (lim / nxy) if nxy > 0 else txy
+            f = lim / nxy
+            tx, ty = tx * f, ty * f
             saturated = True
-        # conditional integration (anti-windup): freeze the integral while saturated
         if not saturated:
-            self._integral = np.clip(self._integral + err * dt,
-                                     -p.integral_limit, p.integral_limit)
-        return np.array([txy[0], txy[1], tz]), saturated
+            lim_i = p.integral_limit
+            i[0] = min(max(i[0] + ex * dt, -lim_i), lim_i)
+            i[1] = min(max(i[1] + ey * dt, -lim_i), lim_i)
+            i[2] = min(max(i[2] + ez * dt, -lim_i), lim_i)
+        return np.array([tx, ty, tz]), saturated
 
     def controller_force(self, dt: float) -> np.ndarray:
         """Run the on-board controller for ``dt`` seconds and return the force

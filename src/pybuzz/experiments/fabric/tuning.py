@@ -17,8 +17,9 @@ Each axis is a mass-spring-damper with damping ratio
 which needs ``C > S`` (true for the 3-robot equilateral formation:
 ``theta = ±30°``, ``C = 3/2``, ``S = 1/2``, so ``k = k_p / 3``,
 ``B = 2 sqrt(2 M k)``).  Formations with ``C <= S`` cannot have both axes
-critical; :func:`tune_critical` then minimises the squared log damping
-ratios of both axes.
+critical (``zeta_x / zeta_y <= sqrt(C / S)`` for every ``k``);
+:func:`tune_critical` then takes ``k = k_p`` and the ``B`` that makes
+``zeta_x zeta_y = 1``.
 
 Which mass?  The paper attaches the spring and damper "to the Crazyflie's
 mass": ``M`` = the UAV mass (27 g, plus optionally its share of the payload
@@ -52,7 +53,6 @@ from typing import Optional, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import minimize
 
 from ...physics.catenary import G, CatenaryPayload, polygon_angles
 from ...physics.uav import CrazyflieBody
@@ -98,20 +98,19 @@ def tune_critical(k_p: float, thetas: ArrayLike, mass: float) -> FormationTuning
     if k_p <= 0 or mass <= 0:
         raise ValueError("k_p and mass must be > 0")
     C, S = angle_sums(thetas)
-    if S <= 0:
+    if S <= 1e-12 * max(C, 1.0):
         raise ValueError("the y axis has no spring (all neighbours on the x axis)")
     if C > S:
         k = k_p * S / (C * (C - S))
         B = 2.0 * math.sqrt(mass * k / S)
     else:
-        def cost(z: np.ndarray) -> float:
-            kk, bb = math.exp(z[0]), math.exp(z[1])
-            zx, zy = damping_ratios(kk, bb, k_p, thetas, mass)
-            return math.log(zx) ** 2 + math.log(zy) ** 2
-
-        z0 = np.log([k_p, 2.0 * math.sqrt(mass * k_p)])
-        res = minimize(cost, z0, method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14})
-        k, B = (float(v) for v in np.exp(res.x))
+        # zeta_x / zeta_y <= sqrt(C / S) < 1 for every k: no exact solution.
+        # Take the formation as stiff as the payload (k = k_p) and B such that
+        # zeta_x * zeta_y = 1 (log-symmetric around critical).
+        if C <= 1e-12 * S:
+            raise ValueError("the x axis has no damper (all neighbours on the y axis)")
+        k = k_p
+        B = 2.0 * math.sqrt(mass) * ((k_p + k * C) * k * S) ** 0.25 / math.sqrt(C * S)
     zx, zy = damping_ratios(k, B, k_p, thetas, mass)
     return FormationTuning(k, B, k_p, mass, zx, zy,
                            math.sqrt((k_p + k * C) / mass), math.sqrt(k * S / mass))
