@@ -25,6 +25,7 @@ _LAZY = {
     "BuzzClosure": ("pybuzz._bvm", "BuzzClosure"),
     "CommHub": ("pybuzz.hub", "CommHub"),
     "ChannelModel": ("pybuzz.hub", "ChannelModel"),
+    "GroundStation": ("pybuzz.groundstation", "GroundStation"),
     "compile_source": ("pybuzz.compiler", "compile_source"),
     "compile_file": ("pybuzz.compiler", "compile_file"),
 }

@@ -111,3 +111,28 @@ def test_plots_write_png(tmp_path: Path) -> None:
     for p in (p1, p2):
         data = p.read_bytes()
         assert data[:8] == PNG_MAGIC and len(data) > 5000
+
+
+def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pybuzz.analysis.__main__ import main
+
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    write_csv(a, synthetic_flight(0.0, 21))
+    write_csv(b, synthetic_flight(0.6, 22))
+    out_csv = tmp_path / "t.csv"
+    rc = main(["-c", "No Fabric", str(a), "-c", "Spring-Damper", str(b), str(a),
+               "--csv", str(out_csv), "--plots", str(tmp_path / "fig")])
+    assert rc == 0
+    md = capsys.readouterr().out.splitlines()
+    assert md[0] == "| Condition | ρ̄x | ρ̄y | (ρ̄x + ρ̄y)/2 |"
+    assert md[2].startswith("| No Fabric | ") and md[3].startswith("| Spring-Damper | ")
+    assert md[4].startswith("|  | ")
+    assert out_csv.read_text().splitlines()[0] == "condition,flight,rho_x,rho_y,rho_mean"
+    figs = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert figs == ["No_Fabric_1_deviation_x.png", "No_Fabric_1_deviation_y.png",
+                    "No_Fabric_1_trajectory.png", "Spring-Damper_1_deviation_x.png",
+                    "Spring-Damper_1_deviation_y.png", "Spring-Damper_1_trajectory.png",
+                    "Spring-Damper_2_deviation_x.png", "Spring-Damper_2_deviation_y.png",
+                    "Spring-Damper_2_trajectory.png"]
+    assert main(["-c", "X", str(tmp_path / "missing.csv")]) == 1
+    assert "error: [Errno 2] No such file or directory" in capsys.readouterr().err

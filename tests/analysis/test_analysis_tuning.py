@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pybuzz.experiments.fabric.tuning import (DistanceRateEstimator, damping_ratios, to_script_units,
-                                              tune_critical, tune_for_payload)
+from pybuzz.experiments.fabric.tuning import (DistanceRateEstimator, damping_ratios, script_globals,
+                                              to_script_units, tune_critical, tune_for_payload)
 from pybuzz.physics.catenary import CatenaryPayload, polygon_angles
 
 
@@ -57,6 +57,9 @@ def test_script_units() -> None:
     tu = tune_critical(0.3, polygon_angles(3), 0.027)
     g = to_script_units(tu, gain=2.0)
     assert g == pytest.approx({"k": 2 * tu.k, "B": 2 * tu.B, "eps": 2 * tu.k})
+    full = script_globals(tu, 0.35, gain=2.0, tau=0.4, dt=0.05, length_unit=100.0)
+    assert full == pytest.approx({"k": 2 * tu.k, "B": 2 * tu.B, "eps": 2 * tu.k, "l0": 35.0,
+                                  "sigma": 35.0, "tau": 0.4, "dt": 0.05})
 
 
 def test_fixed_dt_estimator_recovers_a_constant_rate() -> None:

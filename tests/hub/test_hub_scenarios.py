@@ -553,3 +553,14 @@ def test_reference_orders_of_neighbours_and_senders(make_hub, lines):
         "[R0] from 40", "[R0] from 1", "[R0] from 21", "[R0] from 3", "[R0] from 11",
         "[R0] nbr 40 0.400000", "[R0] nbr 1 0.100000", "[R0] nbr 11 0.110000",
         "[R0] nbr 21 0.210000", "[R0] nbr 3 0.300000"]
+
+
+def test_oversized_warnings_are_capped_per_step(make_hub, caplog):
+    script = 'function init() {}\nfunction step() { neighbors.broadcast("big", "0123456789012345678901234567890123456789") }'
+    hub = make_hub(comm_range=1.5, channel=ChannelModel(budget=40))
+    hub.spawn(range(13), script)
+    with caplog.at_level("WARNING", logger="pybuzz.hub"):
+        stats = hub.step(np.zeros((13, 3)))
+    assert stats.oversized == 13 and len(hub.oversized) == 13
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 11 and msgs[-1] == "step 1: 3 more oversized messages discarded"

@@ -39,6 +39,8 @@ def test_strip_hanging_between_two_points_is_a_catenary() -> None:
     c.x[:, 0] *= span / length
     c.x[:, 2] = -0.05 * (1 - (2 * c.x[:, 0] / span) ** 2)
     c.pin(ends)
+    for _ in range(100):  # damped motion first: brings L-BFGS close to the minimum
+        c.step(0.01)
     c.relax()
     depth = -c.x[:, 2].min()
     assert depth == pytest.approx(cat.sag(length / 2, span / 2), rel=0.01)
@@ -190,3 +192,30 @@ def test_three_uav_flight_is_fast_and_holds_the_fabric() -> None:
     assert np.abs(np.array(z) - 0.8).max() < 0.02  # altitude held within 2 cm
     assert np.all(np.isfinite(sc.cloth.x))
     assert sc.cloth.x[:, 2].min() < 0.8 - 0.05  # the fabric hangs below
+
+
+def test_gust_train_is_seeded_and_bounded() -> None:
+    from pybuzz.physics.wind import CombinedWind, GustTrain
+
+    a = GustTrain(rate=1.0, peak=0.4, duration=0.5, seed=3)
+    b = GustTrain(rate=1.0, peak=0.4, duration=0.5, seed=3)
+    va = np.array([a.advance(0.01) for _ in range(3000)])
+    vb = np.array([b.advance(0.01) for _ in range(3000)])
+    assert np.array_equal(va, vb)
+    speed = np.linalg.norm(va, axis=1)
+    assert speed.max() > 0.2  # some gusts happened (about 30 in 30 s)
+    assert np.all(va[:, 2] == 0.0)
+    # gusts may overlap, but three at full peak at once is already generous
+    assert speed.max() <= 3 * 0.4
+    assert np.mean(speed == 0.0) > 0.3  # calm between gusts
+    c = CombinedWind(SteadyWind((1.0, 0.0, 0.0)), GustTrain(rate=0.0))
+    assert c.advance(0.1).tolist() == [1.0, 0.0, 0.0]
+
+
+def test_scene_checks_its_inputs() -> None:
+    from pybuzz.physics.uav import CrazyflieBody
+
+    c = Cloth.triangle(4, 0.3, 0.005)
+    c.attach(c.corners["a"], 0.05)
+    with pytest.raises(ValueError, match="2 bodies but 1 lines"):
+        FabricScene([CrazyflieBody(), CrazyflieBody()], c)

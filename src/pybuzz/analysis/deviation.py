@@ -12,8 +12,6 @@ from __future__ import annotations
 import itertools
 import logging
 from dataclasses import dataclass
-from typing import Sequence
-
 import numpy as np
 from numpy.typing import ArrayLike
 

@@ -44,6 +44,9 @@ logger = logging.getLogger("pybuzz.hub")
 #: readable as :attr:`CommHub.outputs` (the CLI's kinematic body uses them).
 DEFAULT_HOOKS: tuple[str, ...] = ("goto", "velocity")
 
+#: oversized-message warnings logged per step (the rest are counted)
+_MAX_WARNINGS = 10
+
 
 @dataclass(frozen=True)
 class RobotError:
@@ -304,6 +307,8 @@ class CommHub:
             pos = np.column_stack([pos, np.zeros(pos.shape[0])])
         if pos.shape != (n, 3):
             raise ValueError(f"positions must have shape ({n}, 3), got {np.shape(positions)}")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("positions must be finite")
         orient = np.zeros((n, 3))
         if headings is not None:
             h = np.asarray(headings, dtype=np.float64)
@@ -365,11 +370,15 @@ class CommHub:
                                   inbox, inbox_rows, budget)
         for k, stage, exc in self._loop.errors:
             self._record_error(self._robots[k], stage, exc)
-        for k, size, kind in self._loop.oversized:
+        for i, (k, size, kind) in enumerate(self._loop.oversized):
             rid = self._robots[k].id
             self.oversized.append((t, rid, size, kind))
-            logger.warning("[R%d] step %d: message of %d bytes (kind %d) can never fit "
-                           "the %d-byte packet budget: discarded", rid, t, size, kind, budget)
+            if i < _MAX_WARNINGS:
+                logger.warning("[R%d] step %d: message of %d bytes (kind %d) can never fit "
+                               "the %d-byte packet budget: discarded", rid, t, size, kind, budget)
+        if len(self._loop.oversized) > _MAX_WARNINGS:
+            logger.warning("step %d: %d more oversized messages discarded", t,
+                           len(self._loop.oversized) - _MAX_WARNINGS)
         stats.oversized = len(self._loop.oversized)
         stats.errors = len(self._loop.errors)
         stats.rejected = self._loop.rejected

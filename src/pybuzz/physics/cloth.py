@@ -12,9 +12,8 @@ Model
 * **Gravity** and **aerodynamics**: every triangle feels quadratic drag
   ``-1/2 rho C_d A |v_n| v_n`` on the normal component of its velocity
   relative to the wind (plus a small skin-friction term on the tangential
-  component), shared equally by its three vertices.  Aerodynamic forces are
-  evaluated once per :meth:`Cloth.step` (the control period) and held over its
-  sub-steps; the springs are evaluated every sub-step.  The wind is any model of
+  component), shared equally by its three vertices, evaluated at the start
+  of every integration step.  The wind is any model of
   :mod:`pybuzz.physics.wind` (e.g. seeded Ornstein-Uhlenbeck turbulence).
 * **Lines** (the fishing line of the study): a line ties a particle to an
   *anchor* (a UAV).  It is inextensible-when-taut: a very stiff one-sided
@@ -22,6 +21,10 @@ Model
   fabric's weight) that pulls only when stretched and never pushes.
   :meth:`Cloth.step` returns the force each line exerted on its anchor,
   averaged over the step.  Each tied particle carries an extra ``knot_mass``.
+  The anchors are either kinematic (positions/velocities imposed) or dynamic
+  bodies integrated in the same implicit system (how
+  :class:`pybuzz.physics.scene.FabricScene` couples the UAVs: stable for any
+  line stiffness, where a staggered UAV/cloth update blows up).
 
 Integration is linearly implicit (backward) Euler (Baraff & Witkin 1998)
 with a fixed step (``max_substep``, 10 ms by default): the stiff in-plane
@@ -29,7 +32,8 @@ springs and the lines would force an explicit integrator to ~0.1 ms steps,
 whereas the implicit step is stable at the control period.  Each step
 assembles the dense ``3N x 3N`` system with one ``bincount`` and solves it
 with LAPACK, so the cost is dominated by a few dozen numpy calls (a 28-node
-sheet under three UAVs: ~0.15 ms per step).  Backward Euler damps the stiff
+sheet with three dynamic UAV anchors: ~0.3 ms per step; a 20 s flight at
+100 Hz with the UAV controllers takes ~1 s on this 2-core machine).  Backward Euler damps the stiff
 stretch modes numerically and the slow swinging modes only slightly
 (amplitude factor ``1/sqrt(1 + (omega h)^2)`` per step).
 """

@@ -19,13 +19,22 @@ controller, simplified to translational dynamics:
   aerodynamic drag, and a ground plane at ``ground_z`` (None: no ground).
 
 The motors start off (the body rests on the ground or falls); any setpoint
-turns them on; :meth:`CrazyflieBody.stop` turns them off again.
+turns them on; :meth:`CrazyflieBody.stop` turns them off again;
+:meth:`CrazyflieBody.start_hovering` starts airborne with the loop already
+balancing gravity (and a given constant external force).
+:meth:`CrazyflieBody.step` integrates the body (semi-implicit Euler);
+simulators that integrate it themselves (the fabric scene) call
+:meth:`CrazyflieBody.controller_force` instead.
+
+Default gains (measured with 10 ms steps): 1 m position step settles to 2 cm
+in ~1.9 s without overshoot; take-off to 0.8 m overshoots by < 1 cm; a 10 g
+hanging weight is held (37 g of the 42 g available), 20 g saturates and sinks.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike

@@ -10,8 +10,7 @@ so a simulation is reproducible from its seed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Optional, Protocol, Sequence
+from typing import Optional, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -58,7 +58,7 @@ from ...physics.catenary import G, CatenaryPayload, polygon_angles
 from ...physics.uav import CrazyflieBody
 
 __all__ = ["FormationTuning", "angle_sums", "damping_ratios", "tune_critical",
-           "tune_for_payload", "DistanceRateEstimator", "to_script_units"]
+           "tune_for_payload", "DistanceRateEstimator", "to_script_units", "script_globals"]
 
 
 def angle_sums(thetas: ArrayLike) -> tuple[float, float]:
@@ -145,6 +145,23 @@ def to_script_units(tuning: FormationTuning, gain: float = 1.0) -> dict[str, flo
     unchanged because ``k``, ``B`` and ``k_p`` scale together.
     """
     return {"k": tuning.k * gain, "B": tuning.B * gain, "eps": tuning.k * gain}
+
+
+def script_globals(tuning: FormationTuning, spacing: float, gain: float = 1.0,
+                   tau: float = 0.5, dt: float = 0.1, length_unit: float = 1.0) -> dict[str, float]:
+    """All formation globals of ``spring_damper.bzz`` and ``lennard_jones.bzz``
+    for robots ``spacing`` metres apart: ``k``, ``B``, ``eps`` (= k) from
+    :func:`to_script_units`, ``l0`` = ``sigma`` = the spacing in the hub's
+    length unit (``length_unit`` per metre: 1 for metres, 100 for
+    centimetres), the estimator's ``tau`` and the control period ``dt`` (s).
+
+    With velocity commands the payload's steady pull is held by the on-board
+    controller's integral, so the formation rests at ``d = l0``: the rest
+    length is the wanted spacing (no pre-compression to balance ``T_x``)."""
+    out = to_script_units(tuning, gain)
+    out.update({"l0": spacing * length_unit, "sigma": spacing * length_unit,
+                "tau": float(tau), "dt": float(dt)})
+    return out
 
 
 class DistanceRateEstimator:

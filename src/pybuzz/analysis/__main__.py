@@ -1,0 +1,68 @@
+"""``python -m pybuzz.analysis``: the study's table (and figures) from
+motion-capture CSV logs.
+
+::
+
+    python -m pybuzz.analysis -c "No Fabric" nofab.csv \\
+        -c Spring-Damper sd1.csv sd2.csv -c Lennard-Jones lj1.csv \\
+        [--duration 7] [--min-height 0.5] [--csv table.csv] [--plots DIR]
+
+Each ``-c NAME FILE...`` names a condition and its flights (CSV format:
+:mod:`pybuzz.analysis.mocap`).  The Markdown table goes to standard output;
+``--csv`` also writes the CSV table; ``--plots DIR`` writes, per flight, the
+trajectory and x/y deviation PNGs of its translation window.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+from .mocap import flight_cooperation, load_csv, translation_window
+from .plots import deviation_plot, trajectory_plot
+from .tables import csv_table, markdown_table
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pybuzz.analysis",
+                                 description="Cooperation table of fabric-transport flights.")
+    ap.add_argument("-c", "--condition", nargs="+", action="append", required=True,
+                    metavar=("NAME", "FILE"), help="a condition name followed by its CSV logs")
+    ap.add_argument("--duration", type=float, default=7.0, help="window length (s), default 7")
+    ap.add_argument("--min-height", type=float, default=None,
+                    help="only windows with every robot above this height (m)")
+    ap.add_argument("--csv", type=Path, default=None, help="also write the CSV table here")
+    ap.add_argument("--plots", type=Path, default=None, help="write PNG figures to this directory")
+    args = ap.parse_args(argv)
+    results = {}
+    for group in args.condition:
+        if len(group) < 2:
+            ap.error(f"condition {group[0]!r} has no log file")
+        name, files = group[0], group[1:]
+        results[name] = []
+        for k, f in enumerate(files, start=1):
+            try:
+                flight = load_csv(f)
+                start = translation_window(flight, args.duration, args.min_height)
+            except (OSError, ValueError) as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
+            results[name].append(flight_cooperation(flight, start, args.duration))
+            if args.plots is not None:
+                args.plots.mkdir(parents=True, exist_ok=True)
+                w = flight.window(start, args.duration)
+                stem = f"{name.replace(' ', '_')}_{k}"
+                trajectory_plot(w.t, w.positions, args.plots / f"{stem}_trajectory.png",
+                                robots=w.robots, title=f"{name} #{k}")
+                for axis in (0, 1):
+                    deviation_plot(w.t, w.positions, args.plots / f"{stem}_deviation_{'xy'[axis]}.png",
+                                   axis=axis, robots=w.robots)
+    sys.stdout.write(markdown_table(results))
+    if args.csv is not None:
+        args.csv.write_text(csv_table(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,942 @@
+"""``GroundStation``: fly one Buzz script on a swarm of real or emulated vehicles.
+
+>>> gs = GroundStation(script="formation.bzz", comm_range=2.0, rate_hz=20)  # doctest: +SKIP
+>>> gs.add_crazyflie("emu://1", start=(0, 0, 0))                            # doctest: +SKIP
+>>> gs.add_mavlink("udpout:127.0.0.1:14551")                                # doctest: +SKIP
+>>> gs.run(duration=30)                                                     # doctest: +SKIP
+
+One fixed-rate loop (``rate_hz``) does, every tick:
+
+1. **sense** -- positions from the motion-capture frames (unlabeled markers
+   given identities by :class:`~pybuzz.groundstation.mocap.MarkerTracker`),
+   or from the links' telemetry (MAVLink, full-connect Crazyflies); an
+   ``emu://`` Crazyflie created here is seen through a simulated mocap of
+   its emulator;
+2. **check** -- per vehicle: link lost, stale telemetry, low battery,
+   geofence breach, identity lost -> that vehicle lands and leaves the
+   swarm, the others carry on;
+3. **feed** -- each mocap-localised vehicle gets its position
+   (``send_external_position``);
+4. **think** -- ``pose`` / ``flying`` / ``armed`` are published in every
+   VM, then one :meth:`pybuzz.CommHub.step` (neighbours, messages,
+   ``step()``);
+5. **act** -- the hook calls each VM made in that step become setpoints,
+   through the :class:`~pybuzz.groundstation.safety.SafetyFilter`, and are
+   sent (one streamed setpoint per vehicle per tick).
+
+Only two things cross to a vehicle: its position (external position feed)
+and the setpoints derived from its VM's hook calls (plus the take-off and
+landing the station itself commands).
+
+Hook semantics used here (docs/hooks.md): ``goto(dx, dy[, dz])`` is a
+*target* offset from the current position, flown as a streamed position
+setpoint (ARGoS scripts call it every step; re-planning an on-board
+``go_to`` 20 times a second would restart each plan from rest); its
+vertical offset is taken from the held altitude, so 2-D scripts keep their
+height.  ``goto_abs`` / ``navigation`` are absolute targets,
+``set_velocity`` / ``hover`` velocity setpoints, ``takeoff`` / ``land`` /
+``arm`` / ``disarm`` on-board commands.
+
+Time: with only emulators created by the station the loop runs on a
+:class:`~pybuzz.groundstation.clock.VirtualClock` (the emulators are
+stepped instead of sleeping: fast and deterministic); otherwise in wall
+clock time.  ``KeyboardInterrupt`` (Ctrl-C) during :meth:`run` lands every
+vehicle before it propagates.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from concurrent.futures import Future, ThreadPoolExecutor
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import BuzzError
+from ..links.base import Link, LinkError
+from .clock import Clock, VirtualClock, WallClock
+from .hooks import Command, HookRecorder, publish_state, register_hooks
+from .mocap import COASTING, LOST, TRACKING, IdentityLost, MarkerTracker, SimulatedMocap
+from .safety import SafetyConfig, SafetyFilter
+
+__all__ = ["GroundStation", "Vehicle", "GroundStationError"]
+
+logger = logging.getLogger(__name__)
+
+# vehicle statuses
+IDLE = "idle"
+CONNECTED = "connected"
+TAKING_OFF = "taking off"
+FLYING = "flying"
+LANDING = "landing"
+LANDED = "landed"
+LOST_LINK = "lost"
+FAILED = "failed"
+TIMEOUT = "timeout"
+
+_AIRBORNE = (TAKING_OFF, FLYING, LANDING)
+
+
+class GroundStationError(BuzzError):
+    """The ground station cannot go on (no vehicle connected, bad configuration)."""
+
+
+@dataclass
+class Vehicle:
+    """One vehicle of the ground station (read its fields; do not write them)."""
+
+    robot_id: int
+    uri: str
+    kind: str                                  # "crazyflie", "mavlink" or "link"
+    link: Optional[Link] = None
+    start: Optional[NDArray[np.float64]] = None
+    source: str = "link"                       # "mocap" or "link"
+    emulator: Any = None
+    owns_emulator: bool = False
+    status: str = IDLE
+    reason: str = ""
+    position: NDArray[np.float64] = field(default_factory=lambda: np.full(3, np.nan))
+    velocity: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    identity: str = "n/a"                      # mocap track status, or "n/a"
+    mocap_index: Optional[int] = None
+    vm: Any = None
+    recorder: HookRecorder = field(default_factory=HookRecorder)
+    in_hub: bool = False
+    mode: Optional[str] = None                 # None, "position" or "velocity"
+    setpoint: Optional[NDArray[np.float64]] = None   # last position setpoint sent
+    target: Optional[NDArray[np.float64]] = None     # position goal asked by the VM
+    target_yaw: Optional[float] = None
+    velocity_cmd: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    yaw_rate: float = 0.0
+    altitude: float = 0.0                      # held altitude for 2-D gotos
+    last_update: float = -math.inf             # wall time of the last position update
+    status_changed: float = 0.0                # loop time of the last status change
+    commands: int = 0                          # hook calls turned into setpoints
+    executor: Optional[ThreadPoolExecutor] = None  # blocking commands (MAVLink)
+    pending: Optional[Future] = None           # the command running on it
+
+    @property
+    def name(self) -> str:
+        return f"R{self.robot_id} {self.uri}"
+
+    @property
+    def airborne(self) -> bool:
+        return self.status in _AIRBORNE
+
+    def status_text(self) -> str:
+        p = self.position
+        pos = ("(   ?,    ?,    ?)" if not np.all(np.isfinite(p))
+               else f"({p[0]:+.2f},{p[1]:+.2f},{p[2]:+.2f})")
+        extra = f" mocap={self.identity}" if self.source == "mocap" else ""
+        why = f" [{self.reason}]" if self.reason and self.status in (
+            LANDING, LANDED, LOST_LINK, FAILED, TIMEOUT) else ""
+        return f"R{self.robot_id} {self.status:<10} {pos}{extra}{why}"
+
+
+OnIdentityLost = Union[str, Callable[[Vehicle], None]]
+
+
+class GroundStation:
+    """Runs one Buzz script on every vehicle through a :class:`pybuzz.CommHub`.
+
+    Parameters
+    ----------
+    script:
+        A ``.bzz`` / ``.bo`` path, Buzz source text or bytecode bytes;
+        compiled once, at construction (a compile error raises here).
+    comm_range:
+        Emulated communication range (m) of the hub.
+    rate_hz:
+        Loop rate: positions, VM steps and setpoints per second.
+    clock:
+        ``"auto"`` (virtual when every vehicle is an emulator created by the
+        station, else wall), ``"wall"``, ``"virtual"`` or a
+        :class:`~pybuzz.groundstation.clock.Clock`.
+    safety:
+        A :class:`SafetyConfig` (geofence, speed clamp, separation, battery,
+        link timeout).
+    takeoff_height, takeoff_timeout, land_timeout:
+        Take-off height (m) and the longest waits (s, loop time) for
+        take-off and landing.
+    connect_timeout:
+        Seconds each link may take to answer in :meth:`connect`.
+    on_connect_error:
+        ``"raise"`` (close everything, re-raise the link error) or
+        ``"skip"`` (fly without that vehicle).
+    mocap:
+        Unlabeled marker source for vehicles localised by motion capture:
+        an object with ``frame(t) -> (M, 3)`` or a callable ``f(t)``.
+    mocap_gate, mocap_max_missing:
+        Tracker gating distance (m) and frames of coasting before an
+        identity is lost.
+    mocap_noise:
+        Noise (m) of the simulated mocap of the station's emulators.
+    on_identity_lost:
+        ``"land"`` (that vehicle lands, the others carry on), ``"raise"``
+        (land all, raise :class:`IdentityLost` from :meth:`run`), or
+        ``callable(vehicle)`` (called, then the vehicle lands).
+    status:
+        ``callable(station)`` after every tick (the CLI's status line).
+    log:
+        ``log(robot_id, line)`` for the scripts' ``log()``; default: the
+        ``pybuzz.groundstation`` logger.
+    vm_kwargs:
+        More arguments for every :class:`pybuzz.BuzzVM` (``budget`` ...).
+    """
+
+    def __init__(self, script: Union[str, bytes, os.PathLike], *, comm_range: float = 2.0,
+                 rate_hz: float = 20.0, clock: Union[str, Clock] = "auto",
+                 safety: Optional[SafetyConfig] = None, takeoff_height: float = 0.5,
+                 takeoff_timeout: float = 10.0, land_timeout: float = 10.0,
+                 connect_timeout: float = 5.0, on_connect_error: str = "raise",
+                 mocap: Any = None, mocap_gate: float = 0.15, mocap_max_missing: int = 5,
+                 mocap_noise: float = 0.0, on_identity_lost: OnIdentityLost = "land",
+                 channel: Any = None, include_path: Optional[Sequence[str]] = None,
+                 status: Optional[Callable[["GroundStation"], None]] = None,
+                 log: Optional[Callable[[int, str], None]] = None,
+                 vm_kwargs: Optional[Dict[str, Any]] = None) -> None:
+        if not rate_hz > 0:
+            raise ValueError("rate_hz must be > 0")
+        if on_connect_error not in ("raise", "skip"):
+            raise ValueError("on_connect_error must be 'raise' or 'skip'")
+        if not (on_identity_lost in ("land", "raise") or callable(on_identity_lost)):
+            raise ValueError("on_identity_lost must be 'land', 'raise' or a callable")
+        if isinstance(clock, str) and clock not in ("auto", "wall", "virtual"):
+            raise ValueError("clock must be 'auto', 'wall', 'virtual' or a Clock")
+        self.include_path = list(include_path) if include_path else None
+        self.bytecode = self._compile(script)
+        self.comm_range = float(comm_range)
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self._clock_choice = clock
+        self.clock: Optional[Clock] = clock if isinstance(clock, Clock) else None
+        self.safety = SafetyFilter(safety if safety is not None else SafetyConfig())
+        self.takeoff_height = float(takeoff_height)
+        self.takeoff_timeout = float(takeoff_timeout)
+        self.land_timeout = float(land_timeout)
+        self.connect_timeout = float(connect_timeout)
+        self.on_connect_error = on_connect_error
+        self.mocap = mocap
+        self.mocap_gate = float(mocap_gate)
+        self.mocap_max_missing = int(mocap_max_missing)
+        self.on_identity_lost = on_identity_lost
+        self.channel = channel
+        self.status_cb = status
+        self.log = log
+        self.vm_kwargs = dict(vm_kwargs or {})
+        self.vehicles: List[Vehicle] = []
+        self.sim_mocap = SimulatedMocap([], noise=mocap_noise)
+        self.tracker: Optional[MarkerTracker] = None
+        self.hub: Any = None
+        self.ticks = 0
+        self.phase = "idle"           # idle, connected, takeoff, flying, landing, closed
+        self._runner: Any = None
+        self._next_tick = 0.0
+        self._pending_error: Optional[BaseException] = None
+        self._hub_errors = 0
+
+    # ------------------------------------------------------------------ setup
+    def _compile(self, script: Union[str, bytes, os.PathLike]) -> bytes:
+        from ..compiler import compile_file, compile_source
+
+        if isinstance(script, (bytes, bytearray)):
+            return bytes(script)
+        s = os.fspath(script)
+        if "\n" not in s and os.path.exists(s):
+            if s.endswith(".bo"):
+                with open(s, "rb") as f:
+                    return f.read()
+            return compile_file(s, include_path=self.include_path)
+        return compile_source(s, include_path=self.include_path)
+
+    def _next_id(self, robot_id: Optional[int]) -> int:
+        rid = len(self.vehicles) if robot_id is None else int(robot_id)
+        if any(v.robot_id == rid for v in self.vehicles):
+            raise ValueError(f"robot id {rid} is already used")
+        return rid
+
+    def _add(self, v: Vehicle) -> Vehicle:
+        if self.phase != "idle":
+            raise GroundStationError("vehicles must be added before connect()")
+        self.vehicles.append(v)
+        return v
+
+    def add_crazyflie(self, uri: str, *, robot_id: Optional[int] = None,
+                      start: Optional[ArrayLike] = None, light: Optional[bool] = None,
+                      **link_kwargs: Any) -> Vehicle:
+        """Add a Crazyflie (``radio://``, ``udp://``, ``emu://N`` ...) through cflib.
+
+        ``emu://N``: the emulator attached as ``emu://N`` is used, or one is
+        created at ``start`` (default the origin) and stepped by the station;
+        it is localised by a simulated mocap of the emulator.  Other
+        Crazyflies are localised by the ``mocap`` source (``light`` connect;
+        ``start`` is then required, for the marker assignment) or, without a
+        mocap source, by the on-board estimate (``light=False``, log blocks).
+        """
+        from ..links.crazyflie import CrazyflieLink
+        from ..links.emulated.driver import URI_RE
+
+        rid = self._next_id(robot_id)
+        st = None if start is None else np.asarray(start, dtype=float).reshape(3)
+        emulator, owns = None, False
+        m = URI_RE.match(uri)
+        if m:
+            from ..links.crazyflie import init_cflib
+            from ..links.emulated import EmulatedCrazyflie
+            from ..links.emulated import driver
+
+            init_cflib()
+            index = int(m.group(1))
+            emulator = driver.attached().get(index)
+            if emulator is None:
+                emulator = EmulatedCrazyflie(index, position=tuple(st) if st is not None
+                                             else (0.0, 0.0, 0.0))
+                driver.attach(emulator)
+                owns = True
+            if st is None:
+                st = emulator.position
+        if light is None:
+            light = emulator is not None or self.mocap is not None
+        source = "mocap" if light else "link"
+        if source == "mocap" and st is None:
+            raise ValueError(f"{uri}: a mocap-localised Crazyflie needs its start position")
+        link_kwargs.setdefault("auto_stream", False)
+        link = CrazyflieLink(uri, light=light, **link_kwargs)
+        v = Vehicle(rid, uri, "crazyflie", link, st, source, emulator, owns)
+        if emulator is not None and self.mocap is None:
+            em = emulator
+            v.mocap_index = self.sim_mocap.add(lambda: em.position)
+        return self._add(v)
+
+    def add_mavlink(self, uri: str, *, robot_id: Optional[int] = None,
+                    start: Optional[ArrayLike] = None, use_mocap: bool = False,
+                    **link_kwargs: Any) -> Vehicle:
+        """Add a MAVLink vehicle (``udpout:127.0.0.1:14551``, ``udpin:``, ``tcp:``, serial)
+        through pymavlink; localised by its telemetry, or by ``mocap`` (then fed
+        as ``VISION_POSITION_ESTIMATE``) when ``use_mocap``."""
+        from ..links.mavlink import MavlinkLink
+
+        rid = self._next_id(robot_id)
+        link_kwargs.setdefault("auto_stream", False)
+        link = MavlinkLink(uri[len("mavlink+"):] if uri.startswith("mavlink+") else uri,
+                           **link_kwargs)
+        st = None if start is None else np.asarray(start, dtype=float).reshape(3)
+        if use_mocap and (self.mocap is None or st is None):
+            raise ValueError(f"{uri}: use_mocap needs a mocap source and a start position")
+        return self._add(Vehicle(rid, uri, "mavlink", link, st,
+                                 "mocap" if use_mocap else "link"))
+
+    def add_link(self, link: Link, *, robot_id: Optional[int] = None,
+                 start: Optional[ArrayLike] = None, source: str = "link") -> Vehicle:
+        """Add any (not yet opened) :class:`~pybuzz.links.Link`."""
+        if source not in ("link", "mocap"):
+            raise ValueError("source must be 'link' or 'mocap'")
+        st = None if start is None else np.asarray(start, dtype=float).reshape(3)
+        if source == "mocap" and st is None:
+            raise ValueError("a mocap-localised vehicle needs its start position")
+        return self._add(Vehicle(self._next_id(robot_id), link.uri, "link", link, st, source))
+
+    def vehicle(self, robot_id: int) -> Vehicle:
+        for v in self.vehicles:
+            if v.robot_id == robot_id:
+                return v
+        raise KeyError(robot_id)
+
+    # ------------------------------------------------------------------ connect
+    def _pick_clock(self) -> Clock:
+        if self.clock is not None:
+            return self.clock
+        choice = self._clock_choice
+        if choice == "auto":
+            virtual = bool(self.vehicles) and all(v.owns_emulator for v in self.vehicles)
+            choice = "virtual" if virtual else "wall"
+        if choice == "virtual":
+            clk = VirtualClock()
+            for v in self.vehicles:
+                if v.owns_emulator:
+                    clk.add(v.emulator.step)
+            return clk
+        return WallClock()
+
+    def connect(self) -> None:
+        """Open every link, start the emulators, load one VM per vehicle, acquire positions.
+
+        A link that does not answer within ``connect_timeout`` is reported
+        (status ``timeout``) and, by ``on_connect_error``, re-raised after
+        closing everything, or skipped.
+        """
+        if self.phase != "idle":
+            return
+        if not self.vehicles:
+            raise GroundStationError("no vehicle: add some with add_crazyflie / add_mavlink")
+        self.clock = self._pick_clock()
+        owned = [v.emulator for v in self.vehicles if v.owns_emulator]
+        if owned and not self.clock.virtual:
+            from ..links.emulated import EmulatorRunner
+            self._runner = EmulatorRunner(owned).start()
+        for v in self.vehicles:
+            assert v.link is not None
+            t0 = time.monotonic()
+            try:
+                v.link.open(self.connect_timeout)
+            except (LinkError, OSError) as exc:
+                v.status = TIMEOUT if isinstance(exc, TimeoutError) else FAILED
+                v.reason = str(exc)
+                logger.error("%s: %s", v.name, exc)
+                if self.on_connect_error == "raise":
+                    self._close_links()
+                    self._stop_emulators()
+                    self.phase = "closed"
+                    raise
+                continue
+            v.status = CONNECTED
+            logger.info("%s: connected in %.2f s", v.name, time.monotonic() - t0)
+        if not any(v.status == CONNECTED for v in self.vehicles):
+            self._stop_emulators()
+            self.phase = "closed"
+            raise GroundStationError("no vehicle connected")
+        self._setup_tracker()
+        self._next_tick = self.clock.now()
+        self._wait_telemetry()
+        self._sense()
+        for v in self.vehicles:
+            if v.status == CONNECTED and not np.all(np.isfinite(v.position)):
+                v.status = FAILED
+                v.reason = ("no marker near its start position" if v.source == "mocap"
+                            else "no position telemetry")
+                logger.error("%s: %s", v.name, v.reason)
+        self._setup_hub()
+        self.phase = "connected"
+
+    def _wait_telemetry(self) -> None:
+        """Wait (wall time, at most ``connect_timeout``) for the first position
+        of every telemetry-localised vehicle."""
+        waiting = [v for v in self.vehicles if v.status == CONNECTED and v.source == "link"]
+        end = time.monotonic() + self.connect_timeout
+        while waiting and time.monotonic() < end:
+            waiting = [v for v in waiting if v.link is not None and v.link.state.timestamp <= 0]
+            if waiting:
+                time.sleep(0.01)
+
+    def _setup_tracker(self) -> None:
+        tracked = [v for v in self.vehicles if v.source == "mocap" and v.status == CONNECTED]
+        if not tracked:
+            return
+        self.tracker = MarkerTracker([v.start for v in tracked], [v.name for v in tracked],
+                                     gate=self.mocap_gate,
+                                     start_gate=max(0.3, 2 * self.mocap_gate),
+                                     max_missing=self.mocap_max_missing, on_lost="flag")
+        self._tracked = tracked
+
+    def _setup_hub(self) -> None:
+        from .._bvm import BuzzVM
+        from ..hub import CommHub
+
+        self.hub = CommHub(self.comm_range, self.channel, hooks=(), pose=False)
+        for v in self.vehicles:
+            if v.status != CONNECTED:
+                continue
+            kw = dict(self.vm_kwargs)
+            kw.setdefault("log", self._logger_for(v.robot_id))
+            if self.include_path:
+                kw.setdefault("include_path", self.include_path)
+            vm = BuzzVM(robot_id=v.robot_id, **kw)
+            vm.load(self.bytecode)
+            register_hooks(vm, v.recorder)
+            self._publish(v, vm)
+            v.vm = vm
+            self.hub.add(vm)
+            v.in_hub = True
+            self._check_hub_errors()
+
+    def _logger_for(self, rid: int) -> Callable[[str], None]:
+        user = self.log
+        if user is not None:
+            return lambda line: user(rid, line)
+        return lambda line: logger.info("[R%d] %s", rid, line)
+
+    # ------------------------------------------------------------------ sensing
+    def _mocap_frame(self, t: float) -> NDArray[np.float64]:
+        parts = []
+        if self.mocap is not None:
+            src = self.mocap
+            frame = src.frame(t) if hasattr(src, "frame") else src(t)
+            parts.append(np.asarray(frame, dtype=float).reshape(-1, 3))
+        if self.sim_mocap.sources:
+            parts.append(self.sim_mocap.frame(t))
+        return np.vstack(parts) if parts else np.empty((0, 3))
+
+    def _sense(self) -> None:
+        assert self.clock is not None
+        now = self.clock.now()
+        wall = time.monotonic()
+        if self.tracker is not None:
+            before = self.tracker.status
+            self.tracker.update(self._mocap_frame(now), now)
+            for k, v in enumerate(self._tracked):
+                tr = self.tracker.tracks[k]
+                v.identity = tr.status
+                if tr.status in (TRACKING, COASTING):
+                    assert tr.position is not None
+                    v.position = tr.position.copy()
+                    v.velocity = tr.velocity.copy()
+                    if tr.status == TRACKING:
+                        v.last_update = wall
+                else:
+                    v.position = np.full(3, np.nan)
+                if tr.status == LOST and before[k] != LOST:
+                    self._identity_lost(v)
+        for v in self.vehicles:
+            if v.link is None or not v.link.is_open:
+                continue
+            if v.source == "link":
+                try:
+                    st = v.link.state
+                except LinkError:
+                    continue
+                if st.timestamp > 0:
+                    v.position = np.asarray(st.position, dtype=float).copy()
+                    v.velocity = np.asarray(st.velocity, dtype=float).copy()
+                    v.yaw = float(st.yaw)
+                    v.last_update = st.timestamp
+            elif v.emulator is not None:
+                v.yaw = float(v.emulator.body.yaw)
+
+    def _identity_lost(self, v: Vehicle) -> None:
+        err = IdentityLost(self._tracked.index(v), v.name, self.mocap_max_missing + 1)
+        logger.error("%s: %s", v.name, err)
+        policy = self.on_identity_lost
+        if policy == "raise":
+            self._pending_error = err
+        elif callable(policy):
+            policy(v)
+        if v.airborne and v.status != LANDING:
+            self._land(v, "mocap identity lost")
+        elif not v.airborne and v.status in (CONNECTED, LANDED):
+            v.reason = "mocap identity lost"
+
+    # ------------------------------------------------------------------ checks
+    def _link_alive(self, v: Vehicle) -> bool:
+        link = v.link
+        if link is None or not link.is_open:
+            return False
+        cf = getattr(link, "cf", None)
+        if v.kind == "crazyflie" and (cf is None or getattr(cf, "link", None) is None):
+            return False            # cflib dropped the driver (link error callback)
+        try:
+            return bool(link.state.connected)
+        except LinkError:
+            return False
+
+    def _check(self) -> None:
+        wall = time.monotonic()
+        for v in self.vehicles:
+            if v.status not in (CONNECTED, TAKING_OFF, FLYING, LANDING):
+                continue
+            if not self._link_alive(v):
+                self._lose(v, "link lost")
+                continue
+            if not v.airborne or v.status == LANDING:
+                continue
+            st = None
+            try:
+                st = v.link.state if v.link is not None else None
+            except LinkError:
+                pass
+            age = None
+            if v.source == "link" and math.isfinite(v.last_update):
+                age = wall - v.last_update
+            problem = self.safety.vehicle_problem(
+                position=v.position, connected=True,
+                battery=None if st is None else st.battery, age=age)
+            if problem:
+                self._land(v, problem)
+        flying = [v for v in self.vehicles if v.status == FLYING]
+        if len(flying) > 1:
+            pos = np.array([v.position for v in flying])
+            for i, j, d in self.safety.close_pairs(pos):
+                logger.warning("separation: %s and %s are %.3f m apart (< %.3f m)",
+                               flying[i].name, flying[j].name, d,
+                               self.safety.config.min_separation)
+
+    # ------------------------------------------------------------------ actions
+    def _set_status(self, v: Vehicle, status: str, reason: str = "") -> None:
+        v.status = status
+        v.reason = reason
+        v.status_changed = self.clock.now() if self.clock is not None else 0.0
+
+    def _leave_hub(self, v: Vehicle) -> None:
+        if v.in_hub and self.hub is not None:
+            self.hub.remove(v.robot_id)
+            v.in_hub = False
+
+    def _land(self, v: Vehicle, reason: str) -> None:
+        """Land one vehicle (safety or request); it leaves the swarm unless the
+        script asked for it."""
+        if reason not in ("script", "landing requested"):
+            logger.warning("%s: landing: %s", v.name, reason)
+        if reason != "script":
+            self._leave_hub(v)
+        v.mode = None
+        assert v.link is not None
+        if self._command(v, "land", v.link.land):
+            self._set_status(v, LANDING, reason)
+
+    def _command(self, v: Vehicle, what: str, fn: Callable[..., Any], *args: Any) -> bool:
+        """Run an on-board command: inline (Crazyflie commands do not wait for
+        answers; virtual time must stay deterministic), or on the vehicle's
+        worker thread when it blocks on acknowledgements (MAVLink), so the
+        loop keeps streaming to the others.  False if it failed at once."""
+        if v.kind != "mavlink" or (self.clock is not None and self.clock.virtual):
+            try:
+                fn(*args)
+            except LinkError as exc:
+                self._lose(v, f"{what} failed: {exc}")
+                return False
+            return True
+        if v.executor is None:
+            v.executor = ThreadPoolExecutor(max_workers=1,
+                                            thread_name_prefix=f"gs-R{v.robot_id}")
+        v.pending = v.executor.submit(fn, *args)
+        v.pending.what = what  # type: ignore[attr-defined]
+        return True
+
+    def _check_pending(self, v: Vehicle) -> None:
+        fut = v.pending
+        if fut is None or not fut.done():
+            return
+        v.pending = None
+        exc = fut.exception()
+        if exc is not None and v.status not in (LOST_LINK, FAILED):
+            self._lose(v, f"{getattr(fut, 'what', 'command')} failed: {exc}")
+
+    def _lose(self, v: Vehicle, reason: str) -> None:
+        """The link is dead: stop talking to the vehicle (its own failsafe
+        lands or stops it), take it out of the swarm."""
+        logger.error("%s: %s; the vehicle is left to its failsafe, the others carry on",
+                     v.name, reason)
+        self._leave_hub(v)
+        v.mode = None
+        link = v.link
+        if link is not None:
+            try:
+                link.land()          # best effort: it may still get through
+            except Exception as exc:  # noqa: BLE001 - any failure of a dead link
+                logger.debug("%s: land on a lost link: %s", v.name, exc)
+            try:
+                link.close(timeout=0.5)
+            except Exception as exc:  # noqa: BLE001
+                logger.debug("%s: close: %s", v.name, exc)
+        self._set_status(v, LOST_LINK, reason)
+
+    def _feed(self) -> None:
+        for v in self.vehicles:
+            if v.source != "mocap" or v.link is None or not v.link.is_open:
+                continue
+            if v.status in (LOST_LINK, FAILED, TIMEOUT) or v.identity != TRACKING:
+                continue
+            try:
+                v.link.send_external_position(v.position)
+            except LinkError as exc:
+                self._lose(v, f"position feed failed: {exc}")
+
+    def _publish(self, v: Vehicle, vm: Any) -> None:
+        p = v.position if np.all(np.isfinite(v.position)) else np.zeros(3)
+        armed = flying = v.status in (TAKING_OFF, FLYING, LANDING)
+        if v.link is not None and v.link.is_open:
+            try:
+                st = v.link.state
+                armed = armed or st.armed
+            except LinkError:
+                pass
+        publish_state(vm, p, v.yaw, v.velocity, flying=flying, armed=armed)
+
+    def _think(self) -> None:
+        hub = self.hub
+        if hub is None or len(hub) == 0:
+            return
+        members = [self.vehicle(rid) for rid in hub.ids]
+        for v in members:
+            self._publish(v, v.vm)
+        pos = np.array([v.position if np.all(np.isfinite(v.position)) else np.zeros(3)
+                        for v in members])
+        yaw = np.array([v.yaw for v in members])
+        hub.step(pos, yaw)
+        self._check_hub_errors()
+
+    def _check_hub_errors(self) -> None:
+        hub = self.hub
+        while self._hub_errors < len(hub.errors):
+            err = hub.errors[self._hub_errors]
+            self._hub_errors += 1
+            v = self.vehicle(err.robot_id)
+            logger.error("%s: script error: %s", v.name, err)
+            if v.airborne and v.status != LANDING:
+                self._land(v, f"script error: {err.error}")
+            elif v.status == CONNECTED:
+                self._set_status(v, FAILED, f"script error: {err.error}")
+                self._leave_hub(v)
+
+    def _apply(self, v: Vehicle, cmds: List[Command]) -> None:
+        """Turn one step's hook calls into the vehicle's held goal."""
+        assert v.link is not None
+        for c in cmds:
+            a = c.args
+            v.commands += 1
+            if c.name == "goto":
+                dz = a[2] if len(a) > 2 else 0.0
+                v.target = np.array([v.position[0] + a[0], v.position[1] + a[1],
+                                     v.altitude + dz])
+                v.target_yaw = None
+                v.mode = "position"
+            elif c.name in ("goto_abs", "navigation"):
+                v.target = np.array(a[:3])
+                v.target_yaw = a[3] if len(a) > 3 else None
+                v.mode = "position"
+            elif c.name == "set_velocity":
+                v.velocity_cmd = np.array(a[:3])
+                v.yaw_rate = a[3] if len(a) > 3 else 0.0
+                v.mode = "velocity"
+            elif c.name == "hover":
+                v.velocity_cmd = np.zeros(3)
+                v.yaw_rate = 0.0
+                v.mode = "velocity"
+            elif c.name == "takeoff":
+                h = a[0] if a else 1.0
+                if v.status == FLYING:
+                    v.target = np.array([v.position[0], v.position[1], h])
+                    v.target_yaw = None
+                    v.mode = "position"
+                elif self._command(v, "take-off", v.link.takeoff, h):
+                    v.mode = None
+                    self._set_status(v, TAKING_OFF, "script")
+                v.altitude = h
+            elif c.name == "land":
+                if v.status in (FLYING, TAKING_OFF):
+                    self._land(v, "script")
+            elif c.name == "arm":
+                self._command(v, "arm", v.link.arm)
+            elif c.name == "disarm":
+                if v.airborne:
+                    logger.warning("%s: disarm refused while airborne", v.name)
+                else:
+                    self._command(v, "disarm", v.link.disarm)
+
+    def _act(self) -> None:
+        flying = [v for v in self.vehicles if v.status in (FLYING, TAKING_OFF, LANDING,
+                                                           LANDED, CONNECTED)]
+        known = np.array([v.position for v in self.vehicles]).reshape(-1, 3)
+        for v in flying:
+            if not v.in_hub:
+                continue
+            cmds = v.recorder.take()
+            try:
+                self._apply(v, cmds)
+            except LinkError as exc:
+                self._lose(v, f"command failed: {exc}")
+                continue
+            if v.status != FLYING or v.mode is None:
+                continue
+            k = self.vehicles.index(v)
+            try:
+                if v.mode == "position":
+                    goal = v.target if v.target is not None else v.setpoint
+                    goal = self.safety.separate(k, goal, known)
+                    prev = v.setpoint if v.setpoint is not None else v.position
+                    sp = self.safety.position_setpoint(prev, goal, self.dt)
+                    v.setpoint = sp
+                    v.link.set_position_setpoint(sp, v.target_yaw)
+                else:
+                    others = np.delete(known, k, axis=0)
+                    vel = self.safety.velocity_setpoint(v.velocity_cmd, v.position, others)
+                    v.setpoint = None
+                    v.link.set_velocity_setpoint(vel, v.yaw_rate)
+            except LinkError as exc:
+                self._lose(v, f"setpoint failed: {exc}")
+
+    def _progress(self) -> None:
+        """Take-off and landing completion."""
+        assert self.clock is not None
+        now = self.clock.now()
+        for v in self.vehicles:
+            self._check_pending(v)
+            z = v.position[2]
+            if v.status == TAKING_OFF and np.isfinite(z) and abs(z - v.altitude) < 0.1:
+                self._set_status(v, FLYING)
+                v.setpoint = v.position.copy()
+                v.setpoint[2] = v.altitude
+                v.target = v.setpoint.copy()
+                v.mode = "position"
+                logger.info("%s: airborne at %.2f m", v.name, z)
+            elif (v.status == TAKING_OFF and v.pending is None
+                  and now - v.status_changed > self.takeoff_timeout):
+                self._land(v, "take-off timeout")
+            elif v.status == LANDING and v.pending is None:
+                armed = False
+                if v.kind == "mavlink" and v.link is not None:
+                    try:
+                        armed = v.link.state.armed
+                    except LinkError:
+                        armed = False
+                if np.isfinite(z) and z < 0.05 and abs(v.velocity[2]) < 0.05 and not armed:
+                    self._set_status(v, LANDED, v.reason)
+                    logger.info("%s: landed", v.name)
+                elif now - v.status_changed > self.land_timeout:
+                    logger.error("%s: not landed after %.0f s", v.name, self.land_timeout)
+                    self._set_status(v, LANDED, "land timeout")
+
+    # ------------------------------------------------------------------ the loop
+    def tick(self) -> None:
+        """One loop iteration (sense, check, feed, think, act), then wait for the next."""
+        assert self.clock is not None
+        self._sense()
+        self._check()
+        self._feed()
+        if self.phase == "flying":
+            self._think()
+            self._act()
+        else:
+            for v in self.vehicles:      # hold the hover setpoints of those already up
+                if v.status == FLYING and v.setpoint is not None and v.link is not None:
+                    try:
+                        v.link.set_position_setpoint(v.setpoint, v.target_yaw)
+                    except LinkError as exc:
+                        self._lose(v, f"setpoint failed: {exc}")
+        self._progress()
+        self.ticks += 1
+        if self.status_cb is not None:
+            self.status_cb(self)
+        if self._pending_error is not None:
+            err, self._pending_error = self._pending_error, None
+            raise err
+        self._next_tick += self.dt
+        now = self.clock.now()
+        if self._next_tick < now - 5 * self.dt:      # fell behind: do not catch up
+            logger.warning("loop overrun: %.0f ms behind", (now - self._next_tick) * 1000)
+            self._next_tick = now
+        self.clock.sleep_until(self._next_tick)
+
+    def takeoff(self, height: Optional[float] = None) -> None:
+        """Every connected vehicle takes off to ``height`` and hovers (loop keeps going)."""
+        self.connect()
+        h = self.takeoff_height if height is None else float(height)
+        self.phase = "takeoff"
+        for v in self.vehicles:
+            if v.status != CONNECTED or v.link is None:
+                continue
+            v.altitude = h
+            if self._command(v, "take-off", v.link.takeoff, h):
+                self._set_status(v, TAKING_OFF)
+        self._next_tick = self.clock.now() if self.clock is not None else 0.0
+        while any(v.status == TAKING_OFF for v in self.vehicles):
+            self.tick()
+
+    def fly(self, duration: float) -> None:
+        """Run the Buzz behaviour for ``duration`` seconds (loop time)."""
+        assert self.clock is not None
+        self.phase = "flying"
+        self._next_tick = self.clock.now()
+        end = self.clock.now() + float(duration)
+        while self.clock.now() < end - 1e-9:
+            if not any(v.status == FLYING for v in self.vehicles):
+                logger.warning("no vehicle flying: the behaviour stops early")
+                break
+            self.tick()
+
+    def land_all(self) -> None:
+        """Land every airborne vehicle and wait (bounded) until they are down."""
+        if self.clock is None:
+            return
+        self.phase = "landing"
+        for v in self.vehicles:
+            if v.status in (TAKING_OFF, FLYING):
+                self._land(v, "landing requested" if not v.reason else v.reason)
+        while any(v.status == LANDING for v in self.vehicles):
+            self.tick()
+
+    def run(self, duration: float = 30.0) -> None:
+        """Connect, take off, fly the behaviour for ``duration`` s, land, close.
+
+        Ctrl-C (``KeyboardInterrupt``) or any error lands every vehicle
+        first, then propagates.
+        """
+        try:
+            self.connect()
+            self.takeoff()
+            self.fly(duration)
+        except KeyboardInterrupt:
+            logger.warning("interrupted: landing every vehicle")
+            self._emergency_landing()
+            raise
+        except BaseException:
+            self._emergency_landing()
+            raise
+        else:
+            self.land_all()
+        finally:
+            self.close()
+
+    def _emergency_landing(self) -> None:
+        try:
+            self.land_all()
+        except BaseException as exc:  # noqa: BLE001 - a second Ctrl-C: land without waiting
+            logger.error("landing interrupted (%s): sending land to every vehicle",
+                         type(exc).__name__)
+            for v in self.vehicles:
+                if v.airborne and v.link is not None:
+                    try:
+                        v.link.land()
+                    except Exception:  # noqa: BLE001
+                        pass
+
+    def close(self) -> None:
+        """Close every link and VM, stop the emulators the station started."""
+        for v in self.vehicles:
+            if v.executor is not None:
+                v.executor.shutdown(wait=False, cancel_futures=True)
+                v.executor = None
+        self._close_links()
+        self._stop_emulators()
+        if self.hub is not None:
+            self.hub.close()
+        self.phase = "closed"
+
+    def _close_links(self) -> None:
+        for v in self.vehicles:
+            if v.link is not None and v.link.is_open:
+                try:
+                    v.link.close(timeout=1.0)
+                except Exception as exc:  # noqa: BLE001
+                    logger.warning("%s: close failed: %s", v.name, exc)
+
+    def _stop_emulators(self) -> None:
+        if self._runner is not None:
+            self._runner.stop()
+            self._runner = None
+        from ..links.emulated import driver
+        for v in self.vehicles:
+            if v.owns_emulator and v.emulator is not None:
+                driver.detach(v.emulator.index)
+
+    def __enter__(self) -> "GroundStation":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.phase not in ("idle", "closed"):
+            self._emergency_landing()
+        self.close()
+
+    # ------------------------------------------------------------------ status
+    def status_line(self) -> str:
+        """One line: loop time, then ``R<id> status (x,y,z)`` per vehicle."""
+        t = self.clock.now() if self.clock is not None else 0.0
+        return f"t={t:6.2f}s " + " | ".join(v.status_text() for v in self.vehicles)
+
+    def positions(self) -> NDArray[np.float64]:
+        """(N, 3) latest known positions, in the order of :attr:`vehicles`."""
+        return np.array([v.position for v in self.vehicles]).reshape(-1, 3)
