@@ -165,6 +165,12 @@ def _add_disasm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> N
     p.set_defaults(func=cmd_disasm)
 
 
+def _add_swarm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    from .hub.cli import add_parser
+
+    add_parser(sub)
+
+
 def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     from .links.cli_emulate import add_parser
 
@@ -172,7 +178,7 @@ def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> 
 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
-COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_emulate]
+COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm, _add_emulate]
 
 
 def build_parser() -> argparse.ArgumentParser:

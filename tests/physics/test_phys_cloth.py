@@ -219,3 +219,45 @@ def test_scene_checks_its_inputs() -> None:
     c.attach(c.corners["a"], 0.05)
     with pytest.raises(ValueError, match="2 bodies but 1 lines"):
         FabricScene([CrazyflieBody(), CrazyflieBody()], c)
+
+
+def test_fabric_payload_stiffness_vs_catenary_kp() -> None:
+    """k_p = dT_x/dx0 of the simulated fabric (finite difference between
+    corners at 68 % and 72 % of L, 7 nodes per side) vs the catenary's closed
+    form: the sheet is stiffer (measured +37 %; stated band 1.0-1.6x), and
+    the spring-damper tuned on the catenary k_p stays within 0.85-1.0 of
+    critical damping along x on the fabric."""
+    from pybuzz.experiments.fabric.tuning import damping_ratios, tune_critical
+
+    res = []
+    for frac in (0.68, 0.72):
+        c, Lc = hanging_triangle(7, frac)
+        for _ in range(150):
+            c.step(0.01)
+        c.relax()
+        f = c.line_forces()
+        corners = list(c.corners.values())
+        res.append((float(np.linalg.norm(c.x[corners, :2], axis=1).mean()),
+                    float(np.linalg.norm(f[:, :2], axis=1).mean())))
+    (x1, t1), (x2, t2) = res
+    kp_cloth = (t2 - t1) / (x2 - x1)
+    kp_cat = cat.payload_stiffness(c.total_mass, 3, Lc, 0.5 * (x1 + x2))
+    assert 1.0 < kp_cloth / kp_cat < 1.6
+    th = cat.polygon_angles(3)
+    tu = tune_critical(kp_cat, th, 0.027)
+    zx, zy = damping_ratios(tu.k, tu.B, kp_cloth, th, 0.027)
+    assert 0.85 <= zx < 1.0 and zy == pytest.approx(1.0)
+
+
+def test_scene_keeps_body_order_and_faces_the_formation() -> None:
+    R = 0.2
+    pos = [(0.5 + R * math.cos(a), R * math.sin(a), 1.0) for a in (0.3, 0.3 + 2.1, 0.3 + 4.2)]
+    sc = FabricScene.triangle(pos)
+    for i, b in enumerate(sc.bodies):
+        assert b.position.tolist() == list(pos[i])
+        corner = sc.cloth.x[sc.cloth.line_particle[i]]
+        # each line is taut, hangs from its own body and leans toward the centre
+        assert np.linalg.norm(np.array(pos[i]) - corner) == pytest.approx(0.05, abs=1e-4)
+        assert 0.03 < pos[i][2] - corner[2] < 0.05
+        outward = np.array(pos[i][:2]) - np.array([0.5, 0.0])
+        assert np.dot(corner[:2] - np.array(pos[i][:2]), outward) < 0

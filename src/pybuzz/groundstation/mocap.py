@@ -101,16 +101,21 @@ class MarkerTracker:
         Frames a vehicle may coast without a marker before its identity is lost.
     on_lost:
         ``"flag"``, ``"raise"`` or ``callable(index, tracker)``.
+    smoothing:
+        Low-pass factor of the velocity estimate used for the prediction
+        (0: last frame difference only; 0.8: about 5 frames).
     """
 
     def __init__(self, expected: ArrayLike, names: Optional[Sequence[str]] = None, *,
                  gate: float = 0.15, start_gate: float = 0.3, max_missing: int = 5,
-                 on_lost: OnLost = "flag") -> None:
+                 on_lost: OnLost = "flag", smoothing: float = 0.8) -> None:
         exp = np.asarray(expected, dtype=float)
         if exp.ndim != 2 or exp.shape[1] != 3:
             raise ValueError(f"expected positions must have shape (N, 3), got {exp.shape}")
         if gate <= 0 or start_gate <= 0 or max_missing < 0:
             raise ValueError("gate and start_gate must be > 0, max_missing >= 0")
+        if not 0.0 <= smoothing < 1.0:
+            raise ValueError("smoothing must be in [0, 1)")
         if not (on_lost in ("flag", "raise") or callable(on_lost)):
             raise ValueError("on_lost must be 'flag', 'raise' or a callable")
         n = exp.shape[0]
@@ -122,6 +127,7 @@ class MarkerTracker:
         self.start_gate = float(start_gate)
         self.max_missing = int(max_missing)
         self.on_lost = on_lost
+        self.smoothing = float(smoothing)
         self.tracks: List[TrackStatus] = [TrackStatus(name) for name in nm]
         self.frames = 0
 
@@ -221,13 +227,13 @@ class MarkerTracker:
             return tr.position.copy()
         return tr.position + tr.velocity * dt
 
-    @staticmethod
-    def _observe(tr: TrackStatus, p: NDArray[np.float64], now: float) -> None:
+    def _observe(self, tr: TrackStatus, p: NDArray[np.float64], now: float) -> None:
         assert tr.position is not None
         dt = now - tr.last_time
         if tr.status == TRACKING and math.isfinite(dt) and dt > 0:
             v = (p - tr.position) / dt
-            tr.velocity = 0.5 * tr.velocity + 0.5 * v       # smoothed against noise
+            a = self.smoothing                              # low-pass against noise
+            tr.velocity = a * tr.velocity + (1.0 - a) * v
         else:
             tr.velocity = np.zeros(3)
         tr.position = p.copy()

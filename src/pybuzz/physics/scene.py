@@ -44,25 +44,31 @@ class FabricScene:
                  line_length: float = 0.05, n: int = 7, params: Optional[ClothParams] = None,
                  wind: Optional[WindModel] = None, relax: bool = True) -> "FabricScene":
         """Three bodies at ``positions`` (3, 3) holding the corners of an
-        equilateral fabric of side ``side`` through lines of ``line_length``;
-        the fabric starts hanging at rest (static equilibrium) if ``relax``."""
+        equilateral fabric of side ``side`` through lines of ``line_length``
+        (``bodies[i]`` is at ``positions[i]`` and holds line ``i``); the
+        sheet is rotated to face the formation and starts hanging at rest
+        (static equilibrium) if ``relax``; the bodies start hovering."""
         p = np.asarray(positions, dtype=float).reshape(3, 3)
         centre = p.mean(axis=0)
         cloth = Cloth.triangle(n, side, mass, center=(centre[0], centre[1], centre[2] - line_length),
                                params=params, wind=wind)
-        corners = [cloth.corners[c] for c in ("a", "b", "c")]
-        # match each body to the corner nearest in azimuth about the centroid
-        order = []
-        free = list(range(3))
-        for ci in corners:
-            d = cloth.x[ci, :2] - centre[:2]
-            best = min(free, key=lambda b: abs(math.remainder(
-                math.atan2(*(p[b, :2] - centre[:2])[::-1]) - math.atan2(d[1], d[0]), 2 * math.pi)))
-            order.append(best)
-            free.remove(best)
-        bodies = [CrazyflieBody(position=p[b]) for b in order]
-        for ci, b in zip(corners, order):
-            cloth.attach(ci, line_length, anchor=p[b])
+        # rotate the sheet so that corner "c" (azimuth 90°) points at body 0;
+        # corners "a" and "b" are then at +120° and +240° from it
+        az = np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0])
+        rot = az[0] - math.pi / 2
+        cr, sr = math.cos(rot), math.sin(rot)
+        rel = cloth.x[:, :2] - centre[:2]
+        cloth.x[:, 0] = centre[0] + cr * rel[:, 0] - sr * rel[:, 1]
+        cloth.x[:, 1] = centre[1] + sr * rel[:, 0] + cr * rel[:, 1]
+        free = {name: cloth.corners[name] for name in ("a", "b", "c")}
+        bodies = []
+        for i in range(3):  # body i holds line i: the free corner nearest in azimuth
+            def gap(name: str) -> float:
+                q = cloth.x[free[name], :2] - centre[:2]
+                return abs(math.remainder(math.atan2(q[1], q[0]) - az[i], 2 * math.pi))
+            name = min(free, key=gap)
+            cloth.attach(free.pop(name), line_length, anchor=p[i])
+            bodies.append(CrazyflieBody(position=p[i]))
         # start from a shrunk, sagging sheet so that the corners hang below the bodies
         rad = np.linalg.norm(p[:, :2] - centre[:2], axis=1).mean()
         r_flat = side / math.sqrt(3)
