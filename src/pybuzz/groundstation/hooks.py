@@ -70,7 +70,7 @@ def check_args(called: str, counts: Sequence[int], args: Sequence[Any]) -> Tuple
     """
     if len(args) not in counts:
         raise ValueError(f"{called}: expected {_counts_text(counts)} "
-                         f"number{'s' if counts[-1] != 1 else ''}, got {len(args)}")
+                         f"number{'' if tuple(counts) == (1,) else 's'}, got {len(args)}")
     out = []
     for i, a in enumerate(args, 1):
         if isinstance(a, bool) or not isinstance(a, (int, float)):
