@@ -178,6 +178,7 @@ void bvm_free(bvm_vm *vm) {
     if (vm->gcache) bvmA_free(vm, vm->gcache, sizeof(uint32_t) * vm->mod->nstrings);
     bvm_module_release(vm->mod);
   }
+  bvmA_trim(vm, 0);
   f = vm->alloc;
   ud = vm->alloc_ud;
   f(ud, vm, sizeof(bvm_vm), 0);
@@ -250,6 +251,7 @@ int bvm_execute(bvm_vm *vm) {
   if (c == NULL) return (int)vm->err_code;
   fidx = vm->top;
   vm->stack[vm->top++] = bvmF_val(c);
+  bvmG_hostcheck(vm);
   nframes = vm->nframes;
   depth = vm->depth;
   vm->centry++;
@@ -282,6 +284,7 @@ int bvm_call(bvm_vm *vm, bvm_value closure, int argc, const bvm_value *argv, bvm
   vm->stack[fidx] = closure;
   for (i = 0; i < argc; i++) vm->stack[fidx + 1 + (uint32_t)i] = argv[i] == BVMV_ABSENT ? BVMV_NIL : argv[i];
   vm->top = fidx + 1 + (uint32_t)argc;
+  bvmG_hostcheck(vm);
   if (vm->centry == 0) vm->icount = 0;
   if (vm->centry >= BVM_MAX_CENTRY) {
     vm->top = fidx;
@@ -326,7 +329,7 @@ void bvm_set_memory_limit(bvm_vm *vm, size_t bytes) {
   if (bytes != 0 && vm->gc_threshold > vm->mem_used + (bytes > vm->mem_used ? (bytes - vm->mem_used) / 2 : 0))
     vm->gc_threshold = vm->mem_used + (bytes > vm->mem_used ? (bytes - vm->mem_used) / 2 : 0);
 }
-size_t bvm_memory_used(const bvm_vm *vm) { return vm->mem_used; }
+size_t bvm_memory_used(const bvm_vm *vm) { return vm->mem_used + vm->mem_free; }
 
 /* ------------------------------------------------------------ values */
 bvm_value bvm_nil(void) { return BVMV_NIL; }

@@ -14,10 +14,12 @@
  *    immediate; strings, tables, closures and userdata are references to heap
  *    objects owned by the VM.  A value held only by host C code may be
  *    collected at the next garbage collection: the collector runs only at
- *    safe points inside the interpreter (never inside an API call that does
- *    not run script code), so a native may keep values in C locals while it
- *    works, but values it must keep across bvm_call*() or across host calls
- *    need bvm_ref().
+ *    safe points inside the interpreter and at the start of the outermost
+ *    host entries that run script code (bvm_execute, bvm_call*,
+ *    bvm_process_in; once their arguments are on the VM's stack), never
+ *    inside an API call that does not run script code, so a native may keep
+ *    values in C locals while it works, but values it must keep across
+ *    bvm_call*() or across host calls need bvm_ref().
  */
 #ifndef BVM_H
 #define BVM_H
@@ -300,6 +302,12 @@ void bvm_out_pop(bvm_vm *vm);
 uint32_t bvm_out_count(const bvm_vm *vm);
 /* Number of incoming messages rejected as malformed since the VM was created. */
 uint64_t bvm_msg_rejected(const bvm_vm *vm);
+/* Batch form of bvm_neighbors_reset + bvm_neighbor_add(ids[i], dist[i],
+ * azi[i], ele[i]) for i = 0 .. n-1 (same tables, same order, same result):
+ * one lookup of `neighbors` and of the field names for the whole step.
+ * The arrays may be NULL when n == 0. */
+int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *dist,
+                      const float *azi, const float *ele);
 
 #ifdef __cplusplus
 }

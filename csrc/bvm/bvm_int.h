@@ -97,6 +97,12 @@ enum {
 };
 
 /* --------------------------------------------------------------- VM */
+/* Small blocks (<= BVMA_MAX bytes) are recycled through per-VM free lists
+ * of size classes BVMA_GRAN bytes apart (mem.c). */
+#define BVMA_GRAN 16u
+#define BVMA_NCLASS 16u
+#define BVMA_MAX (BVMA_GRAN * BVMA_NCLASS)
+
 typedef struct bvm_frame {
   const uint32_t *pc;     /* saved pc (next instruction) while not running */
   uint32_t base;          /* stack index of slot 0 */
@@ -115,6 +121,11 @@ struct bvm_vm {
   size_t mem_limit;     /* 0 = none */
   size_t gc_threshold;  /* collect at the next safe point when mem_used >= this */
   int in_gc;
+  /* small-block cache (mem.c): free blocks of BVMA_GRAN * c bytes in
+   * freelist[c]; mem_free is their total size (held from the allocator,
+   * counted by bvm_memory_used, not by the collector's debt) */
+  size_t mem_free;
+  void *freelist[BVMA_NCLASS + 1];
 
   uint16_t robot_id;
   bvm_state state;
@@ -186,6 +197,9 @@ struct bvm_vm {
 void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize);
 #define bvmA_new(vm, sz) bvmA_realloc((vm), NULL, 0, (sz))
 #define bvmA_free(vm, p, sz) ((void)bvmA_realloc((vm), (p), (sz), 0))
+/* Return the cached free blocks to the allocator: all of them (keep == 0)
+ * or, when they exceed keep bytes, all of them as well (mem.c). */
+void bvmA_trim(bvm_vm *vm, size_t keep);
 /* Allocate a collectable object of `size` bytes with type tag tt, linked
  * into vm->allgc.  NULL (error raised) on failure. */
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size);
@@ -303,6 +317,21 @@ void bvmG_freeall(bvm_vm *vm);
  * value reachable from the roots, vm->top up to date). */
 static inline void bvmG_check(bvm_vm *vm) {
   if (BVM_UNLIKELY(vm->mem_used >= vm->gc_threshold)) bvmG_collect(vm);
+}
+/* The same at a host entry point (bvm_execute, bvm_call*, bvm_process_in)
+ * once its arguments are on the value stack: only for the outermost entry
+ * (no script frame, no native running), where every value the embedder
+ * still needs is rooted (stack, globals, refs, extensions), so garbage the
+ * host created between steps is collected even when the script never
+ * reaches a safe point of the interpreter. */
+static inline void bvmG_hostcheck(bvm_vm *vm) {
+#ifdef BVM_GC_STRESS
+  if (vm->centry == 0 && vm->nframes == 0 && vm->depth == 0) bvmG_collect(vm);
+#else
+  if (BVM_UNLIKELY(vm->mem_used >= vm->gc_threshold) && vm->centry == 0 && vm->nframes == 0 &&
+      vm->depth == 0)
+    bvmG_collect(vm);
+#endif
 }
 
 /* ---------------------------------------------------------- modules */

@@ -2,8 +2,9 @@
  * gc.c -- stop-the-world mark & sweep.
  *
  * Triggered by allocation debt (vm->mem_used >= vm->gc_threshold) and run
- * only at safe points of the interpreter (bvmG_check) or by bvm_gc(), never
- * inside an allocation.  Roots: the value stack up to vm->top (it holds
+ * only at safe points of the interpreter (bvmG_check), at the outermost host
+ * entries (bvmG_hostcheck: bvm_execute, bvm_call*, bvm_process_in) or by
+ * bvm_gc(), never inside an allocation.  Roots: the value stack up to vm->top (it holds
  * every frame's slots and operands), the globals table, host refs, the
  * module string values, the native names, and the extensions' mark
  * callbacks.  Strings are swept through the intern set; permanent strings
@@ -114,6 +115,8 @@ void bvmG_collect(bvm_vm *vm) {
   }
   bvmS_sweep(vm);
   set_threshold(vm);
+  /* keep about two cycles' worth of garbage cached for reuse */
+  bvmA_trim(vm, 2 * (vm->mem_used > GC_MIN_DEBT ? vm->mem_used : GC_MIN_DEBT));
   vm->in_gc = 0;
 }
 
@@ -128,4 +131,7 @@ void bvmG_freeall(bvm_vm *vm) {
   bvmS_freeall(vm);
 }
 
-void bvm_gc(bvm_vm *vm) { bvmG_collect(vm); }
+void bvm_gc(bvm_vm *vm) {
+  bvmG_collect(vm);
+  bvmA_trim(vm, 0); /* a full collection returns the cached blocks too */
+}

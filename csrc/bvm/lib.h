@@ -108,6 +108,20 @@ int lib_buf_add(lib_buf *b, const char *s, size_t n);
 int lib_buf_add_value(lib_buf *b, bvm_value v);  /* as log prints it */
 void lib_buf_free(lib_buf *b);
 
+/* Fast paths for the string library, provided by string.c / print.c.
+ * bvmS_intern_nonul: intern (collectable) text the caller knows is free of
+ * NUL bytes; nil with the error raised on failure ("string too long" or
+ * memory).  bvmS_concat: intern the concatenation of n >= 0 values that must
+ * all be strings, without building it in a temporary buffer; nil with the
+ * error raised on failure.  Both register new strings exactly like
+ * bvm_string() (same identifiers). */
+bvm_value bvmS_intern_nonul(bvm_vm *vm, const char *s, size_t len);
+bvm_value bvmS_concat(bvm_vm *vm, const bvm_value *parts, int n);
+/* v in decimal, exactly as printf("%d") writes it: at most 11 characters
+ * plus a NUL into out[12]; returns the number of characters. */
+#define BVMP_INTBUF 12
+int bvmP_itoa(int32_t v, char *out);
+
 /* Module openers (called by bvm_lib_open in order). */
 int lib_open_core(bvm_vm *vm);
 int lib_open_math(bvm_vm *vm);

@@ -6,17 +6,15 @@
 #include <stdio.h>
 #include <stdlib.h>
 
+#include "bvm_int.h"
 #include "lib.h"
 
 static int n_length(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                     bvm_value *ret) {
-  int rc;
-  size_t len;
   (void)ud; (void)self;
-  if ((rc = lib_argc_exact(vm, argc, 1)) != BVM_OK) return rc;
-  if ((rc = lib_expect(vm, argv[0], BVM_TSTRING, "string")) != BVM_OK) return rc;
-  (void)bvm_string_data(argv[0], &len);
-  *ret = bvm_int((int32_t)len);
+  if (argc != 1) return lib_argc_exact(vm, argc, 1);
+  if (!bvmV_isstring(argv[0])) return lib_type_err(vm, "string", argv[0]);
+  *ret = bvmV_mkint((int32_t)bvmS_of(argv[0])->len);
   return BVM_OK;
 }
 
@@ -52,44 +50,36 @@ static int n_sub(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value
 
 static int n_concat(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                     bvm_value *ret) {
-  int rc = BVM_OK;
   int i;
-  lib_buf b;
   bvm_value r;
   (void)ud; (void)self;
   if (argc < 2) {
     return bvm_raise(vm, BVM_ERR_LNUM, "expected at least 2 parameters, got %d", argc);
   }
   for (i = 0; i < argc; i++) {
-    if ((rc = lib_expect(vm, argv[i], BVM_TSTRING, "string")) != BVM_OK) return rc;
+    if (!bvmV_isstring(argv[i])) return lib_type_err(vm, "string", argv[i]);
   }
-  lib_buf_init(&b, vm);
-  for (i = 0; i < argc && rc == BVM_OK; i++) {
-    size_t len;
-    const char *s = bvm_string_data(argv[i], &len);
-    rc = lib_buf_add(&b, s, len);
-  }
-  if (rc == BVM_OK) {
-    r = bvm_string(vm, b.data, b.len);
-    if (bvm_typeof(r) != BVM_TSTRING) rc = BVM_ERR_MEMORY;
-    else *ret = r;
-  }
-  lib_buf_free(&b);
-  return rc;
+  r = bvmS_concat(vm, argv, argc);
+  if (!bvmV_isstring(r)) return BVM_ERR_MEMORY;
+  *ret = r;
+  return BVM_OK;
 }
 
 static int n_tostring(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                       bvm_value *ret) {
-  int rc;
   char buf[64];
   int n;
   bvm_value r;
   (void)ud; (void)self;
-  if ((rc = lib_argc_exact(vm, argc, 1)) != BVM_OK) return rc;
+  if (argc != 1) return lib_argc_exact(vm, argc, 1);
+  if (bvmV_isint(argv[0])) {
+    n = bvmP_itoa(bvmV_toint(argv[0]), buf);
+    r = bvmS_intern_nonul(vm, buf, (size_t)n);
+    if (!bvmV_isstring(r)) return BVM_ERR_MEMORY;
+    *ret = r;
+    return BVM_OK;
+  }
   switch (bvm_typeof(argv[0])) {
-    case BVM_TINT:
-      n = snprintf(buf, sizeof(buf), "%d", (int)bvm_int_of(argv[0]));
-      break;
     case BVM_TFLOAT:
       n = snprintf(buf, sizeof(buf), "%f", (double)bvm_float_of(argv[0]));
       break;

@@ -1,30 +1,132 @@
 /*
  * mem.c -- the accounted allocator of a VM.
+ *
+ * Blocks of up to BVMA_MAX bytes come from per-VM free lists, one per size
+ * class (multiples of BVMA_GRAN bytes): the collector's sweep and the
+ * runtime's temporary buffers free many small blocks that the next step
+ * allocates again, and a list pop is much cheaper than the system
+ * allocator.  A class's blocks are allocated from vm->alloc with the class
+ * size, so the allocator sees matching (pointer, size) pairs.
+ *
+ * Accounting: vm->mem_used counts the bytes of the live blocks as
+ * requested (the collector's debt and the memory limit use it, as before);
+ * vm->mem_free the cached free blocks.  bvm_memory_used() reports both.
+ * The cache is returned to the allocator by bvm_gc(), by bvm_free(), when
+ * an automatic collection leaves more cached than live bytes (with a floor),
+ * and before a system allocation would bring the held total over the
+ * memory limit.
  */
 #include <stdlib.h>
+#include <string.h>
 
 #include "bvm_int.h"
 
-void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize) {
+#if defined(__SANITIZE_ADDRESS__)
+#include <sanitizer/asan_interface.h>
+#define POISON(p, n) ASAN_POISON_MEMORY_REGION((p), (n))
+#define UNPOISON(p, n) ASAN_UNPOISON_MEMORY_REGION((p), (n))
+#else
+#define POISON(p, n) ((void)(p), (void)(n))
+#define UNPOISON(p, n) ((void)(p), (void)(n))
+#endif
+
+/* Size class of a small block (1..BVMA_NCLASS), 0 for large or empty. */
+static inline unsigned size_class(size_t n) {
+  return (n != 0 && n <= BVMA_MAX) ? (unsigned)((n + BVMA_GRAN - 1) / BVMA_GRAN) : 0u;
+}
+
+static inline void *fl_pop(bvm_vm *vm, unsigned c) {
+  void *b = vm->freelist[c];
+  if (b != NULL) {
+    UNPOISON(b, (size_t)c * BVMA_GRAN);
+    memcpy(&vm->freelist[c], b, sizeof(void *));
+    vm->mem_free -= (size_t)c * BVMA_GRAN;
+  }
+  return b;
+}
+
+static inline void fl_push(bvm_vm *vm, unsigned c, void *b) {
+  memcpy(b, &vm->freelist[c], sizeof(void *));
+  vm->freelist[c] = b;
+  vm->mem_free += (size_t)c * BVMA_GRAN;
+  POISON(b, (size_t)c * BVMA_GRAN);
+}
+
+void bvmA_trim(bvm_vm *vm, size_t keep) {
+  unsigned c;
+  if (vm->mem_free <= keep && keep != 0) return;
+  for (c = 1; c <= BVMA_NCLASS; c++) {
+    void *b;
+    while ((b = fl_pop(vm, c)) != NULL) vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
+  }
+}
+
+/* Over the memory limit if the live bytes grew by `grow`. */
+static inline int over_limit(const bvm_vm *vm, size_t grow) {
+  return vm->mem_limit != 0 && (grow > vm->mem_limit || vm->mem_used > vm->mem_limit - grow);
+}
+
+/* A fresh block of n bytes from the system allocator (cache returned first
+ * when the held total would pass the memory limit). */
+static void *sys_alloc(bvm_vm *vm, void *p, size_t osize, size_t n) {
   void *np;
+  if (vm->mem_limit != 0 && vm->mem_free != 0 &&
+      vm->mem_used + vm->mem_free + n > vm->mem_limit)
+    bvmA_trim(vm, 0);
+  np = vm->alloc(vm->alloc_ud, p, osize, n);
+  if (np == NULL) {
+    if (vm->mem_free != 0) { /* retry with the cache returned */
+      bvmA_trim(vm, 0);
+      np = vm->alloc(vm->alloc_ud, p, osize, n);
+    }
+    if (np == NULL) bvmE_raise(vm, BVM_ERR_MEMORY, "allocation of %zu bytes failed", n);
+  }
+  return np;
+}
+
+void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize) {
+  unsigned oc, nc;
+  void *np;
+  if (p == NULL) osize = 0;
+  oc = size_class(osize);
   if (nsize == 0) {
     if (p != NULL) {
-      vm->alloc(vm->alloc_ud, p, osize, 0);
+      if (oc != 0)
+        fl_push(vm, oc, p);
+      else
+        vm->alloc(vm->alloc_ud, p, osize, 0);
       vm->mem_used -= osize;
     }
     return NULL;
   }
-  if (nsize > osize && vm->mem_limit != 0 &&
-      (nsize - osize > vm->mem_limit || vm->mem_used > vm->mem_limit - (nsize - osize))) {
+  if (nsize > osize && over_limit(vm, nsize - osize)) {
     bvmE_raise(vm, BVM_ERR_MEMORY, "memory limit of %zu bytes exceeded", vm->mem_limit);
     return NULL;
   }
-  np = vm->alloc(vm->alloc_ud, p, osize, nsize);
-  if (np == NULL) {
-    bvmE_raise(vm, BVM_ERR_MEMORY, "allocation of %zu bytes failed", nsize);
-    return NULL;
+  nc = size_class(nsize);
+  if (nc != 0 && nc == oc) { /* same class: the block fits */
+    vm->mem_used = vm->mem_used - osize + nsize;
+    return p;
   }
-  vm->mem_used = vm->mem_used - osize + nsize;
+  if (oc == 0 && nc == 0) { /* large to large: the allocator's realloc */
+    np = sys_alloc(vm, p, osize, nsize);
+    if (np == NULL) return NULL;
+    vm->mem_used = vm->mem_used - osize + nsize;
+    return np;
+  }
+  /* a new block (small from its list or the allocator, or large) */
+  if (nc != 0) {
+    np = fl_pop(vm, nc);
+    if (np == NULL) np = sys_alloc(vm, NULL, 0, (size_t)nc * BVMA_GRAN);
+  } else {
+    np = sys_alloc(vm, NULL, 0, nsize);
+  }
+  if (np == NULL) return NULL;
+  vm->mem_used += nsize;
+  if (p != NULL) {
+    memcpy(np, p, osize < nsize ? osize : nsize);
+    bvmA_realloc(vm, p, osize, 0);
+  }
   return np;
 }
 

@@ -973,6 +973,7 @@ int bvm_process_in(bvm_vm *vm) {
   if (st->processing) {
     return bvm_raise(vm, BVM_ERR_STATE, "incoming messages are already being processed");
   }
+  sw_gc_check(vm);
   sort_incoming(st);
   n = st->nin;
   st->processing = 1;

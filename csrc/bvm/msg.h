@@ -123,6 +123,17 @@ int sw_out_list(bvm_vm *vm, const uint16_t *ids, uint32_t n);
  * instead of deleting (swarm_core.c; neighbors.map, B36). */
 int sw_table_put_keepnil(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 
+/* Collect if the allocation debt says so and the call comes from the host
+ * (no script frame or native active): every live value is rooted then
+ * (swarm_core.c; bvm_process_in). */
+void sw_gc_check(bvm_vm *vm);
+/* poses[ids[i]] = {distance = dist[i], azimuth = azi[i], elevation = ele[i]}
+ * for i = 0 .. n-1, fields under the names nd, na, ne (swarm_core.c;
+ * bvm_neighbors_set). */
+int sw_poses_fill(bvm_vm *vm, bvm_value poses, uint32_t n, const uint16_t *ids,
+                  const float *dist, const float *azi, const float *ele, bvm_value nd,
+                  bvm_value na, bvm_value ne);
+
 /* Closures on the wire (swarm_core.c, the only user of bvm_int.h):
  * sw_closure_wire: 1 = encodable (*kind 1 script / 0 native, *addr code
  * address of the function or native index), 0 = has captured locals,

@@ -428,3 +428,27 @@ int bvm_neighbor_add(bvm_vm *vm, uint16_t robot, float distance, float azimuth,
   if (bvm_typeof(n) != BVM_TSTRING) return sw_fail(vm);
   return bvm_table_put(vm, e, n, bvm_float(elevation));
 }
+
+int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *dist,
+                      const float *azi, const float *ele) {
+  bvm_value t = bvm_nil(), p, np, nd, na, ne;
+  int rc;
+  NB_STATE(st);
+  if ((rc = global_neighbors(vm, st, &t)) != BVM_OK) return rc;
+  if (n > 0 && (ids == NULL || dist == NULL || azi == NULL || ele == NULL))
+    return bvm_raise(vm, BVM_ERR_STATE, "neighbour arrays missing");
+  np = nb_name(vm, &st->n_poses, "poses");
+  if (bvm_typeof(np) != BVM_TSTRING) return sw_fail(vm);
+  p = bvm_table_new(vm);
+  if (bvm_typeof(p) != BVM_TTABLE) return sw_fail(vm);
+  if ((rc = bvm_table_put(vm, t, np, p)) != BVM_OK) return rc;
+  if (n == 0) return BVM_OK;
+  /* interned in the order the first bvm_neighbor_add interns them */
+  nd = nb_name(vm, &st->n_distance, "distance");
+  if (bvm_typeof(nd) != BVM_TSTRING) return sw_fail(vm);
+  na = nb_name(vm, &st->n_azimuth, "azimuth");
+  if (bvm_typeof(na) != BVM_TSTRING) return sw_fail(vm);
+  ne = nb_name(vm, &st->n_elevation, "elevation");
+  if (bvm_typeof(ne) != BVM_TSTRING) return sw_fail(vm);
+  return sw_poses_fill(vm, p, n, ids, dist, azi, ele, nd, na, ne);
+}

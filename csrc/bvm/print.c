@@ -5,6 +5,46 @@
 #include <string.h>
 
 #include "bvm_int.h"
+#include "lib.h"
+
+static const char digits2[201] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
+int bvmP_itoa(int32_t v, char *out) {
+  uint32_t u = v < 0 ? 0u - (uint32_t)v : (uint32_t)v;
+  int n = v < 0, len;
+  char *p;
+  /* number of digits */
+  if (u < 10u) n += 1;
+  else if (u < 100u) n += 2;
+  else if (u < 1000u) n += 3;
+  else if (u < 10000u) n += 4;
+  else if (u < 100000u) n += 5;
+  else if (u < 1000000u) n += 6;
+  else if (u < 10000000u) n += 7;
+  else if (u < 100000000u) n += 8;
+  else if (u < 1000000000u) n += 9;
+  else n += 10;
+  len = n;
+  out[n] = '\0';
+  p = out + n;
+  while (u >= 100u) {
+    uint32_t r = u % 100u;
+    u /= 100u;
+    p -= 2;
+    memcpy(p, digits2 + 2 * r, 2);
+  }
+  if (u >= 10u) {
+    p -= 2;
+    memcpy(p, digits2 + 2 * u, 2);
+  } else {
+    *--p = (char)('0' + u);
+  }
+  if (v < 0) out[0] = '-';
+  return len;
+}
 
 const char *bvm_type_name(bvm_type t) {
   switch (t) {
@@ -22,8 +62,18 @@ const char *bvm_type_name(bvm_type t) {
 int bvmP_format(bvm_value v, const bvm_module *m, char *buf, size_t n) {
   (void)m;
   switch (bvmV_tag(v)) {
-    case BVMV_TINT:
-      return snprintf(buf, n, "%d", (int)bvmV_toint(v));
+    case BVMV_TINT: { /* as snprintf "%d": truncated to n - 1 characters */
+      char tmp[BVMP_INTBUF];
+      int len;
+      if (n >= BVMP_INTBUF) return bvmP_itoa(bvmV_toint(v), buf);
+      len = bvmP_itoa(bvmV_toint(v), tmp);
+      if (n > 0) {
+        size_t c = (size_t)len < n - 1 ? (size_t)len : n - 1;
+        memcpy(buf, tmp, c);
+        buf[c] = '\0';
+      }
+      return len;
+    }
     case BVMV_TFLOAT:
       return snprintf(buf, n, "%f", (double)bvmV_tofloat(v));
     case BVMV_TSTRING: {

@@ -11,25 +11,197 @@
 #include <string.h>
 
 #include "bvm_int.h"
+#include "lib.h"
 
-uint32_t bvmS_hash(const char *s, size_t len) {
-  /* FNV-1a over all bytes of short strings; long strings (built by repeated
-   * concatenation, read from files) hash their length and 32 sampled bytes
-   * plus the last 16, so interning them stays cheap; equality is checked on
-   * the bytes anyway. */
-  uint32_t h = 2166136261u ^ (uint32_t)len;
-  size_t i, step = 1;
-  if (len > 64) step = len / 32;
-  for (i = 0; i < len; i += step) {
-    h ^= (uint8_t)s[i];
-    h *= 16777619u;
+/* longest string (the 31-bit length field, with room for the header) */
+#define BVMS_MAXLEN 0x7FFFFFF0u
+
+/* The hash: the bytes as little-endian 64-bit words (the last one padded
+ * with zero bytes), each mixed into a 64-bit state seeded with the length,
+ * then a final avalanche (MurmurHash3's fmix64).  Texts of HBLOCK bytes or
+ * more first run their whole HBLOCK-byte blocks through four independent
+ * lanes (one word each, so the multiplications overlap), which are then
+ * folded into the state; the rest goes word by word as for short texts.
+ * Every byte counts, so long strings that differ anywhere spread over the
+ * chains, at about one instruction per byte.  bvmS_hash and the streaming
+ * hashers below (used to intern a concatenation without building it first)
+ * compute the same function. */
+#define HK1 0x9E3779B97F4A7C15ull
+#define HK2 0xC2B2AE3D27D4EB4Full
+#define HBLOCK 32u
+
+static inline uint64_t ld64(const unsigned char *p) {
+  /* a single load on little-endian targets; portable elsewhere */
+  return (uint64_t)p[0] | (uint64_t)p[1] << 8 | (uint64_t)p[2] << 16 | (uint64_t)p[3] << 24 |
+         (uint64_t)p[4] << 32 | (uint64_t)p[5] << 40 | (uint64_t)p[6] << 48 |
+         (uint64_t)p[7] << 56;
+}
+
+static inline uint64_t ld32(const unsigned char *p) {
+  return (uint64_t)p[0] | (uint64_t)p[1] << 8 | (uint64_t)p[2] << 16 | (uint64_t)p[3] << 24;
+}
+
+static inline uint64_t hseed(size_t len) { return HK2 ^ ((uint64_t)len * HK1); }
+
+static inline uint64_t hmix(uint64_t h, uint64_t w) {
+  h ^= w * HK2;
+  h = (h << 31) | (h >> 33);
+  return h * HK1;
+}
+
+static inline uint32_t hfinal(uint64_t h) {
+  h ^= h >> 33;
+  h *= 0xFF51AFD7ED558CCDull;
+  h ^= h >> 33;
+  h *= 0xC4CEB9FE1A85EC53ull;
+  h ^= h >> 33;
+  return (uint32_t)h;
+}
+
+/* The zero-padded little-endian word of p[0..k), 1 <= k <= 7, reading only
+ * those bytes (two overlapping loads). */
+static inline uint64_t ld_short(const unsigned char *p, size_t k) {
+  if (k >= 4) return ld32(p) | ld32(p + k - 4) << (8 * (k - 4));
+  return (uint64_t)p[0] | (uint64_t)p[k >> 1] << (8 * (k >> 1)) | (uint64_t)p[k - 1] << (8 * (k - 1));
+}
+
+/* Word-by-word part: n bytes at p into state h. */
+static inline uint64_t hwords(uint64_t h, const unsigned char *p, size_t n) {
+  const size_t n0 = n;
+  while (n >= 8) {
+    h = hmix(h, ld64(p));
+    p += 8;
+    n -= 8;
   }
-  if (step > 1)
-    for (i = len - 16; i < len; i++) {
-      h ^= (uint8_t)s[i];
-      h *= 16777619u;
-    }
+  if (n > 0) /* 1..7 bytes left: the zero-padded word (re-reading hashed bytes if any) */
+    h = hmix(h, n0 >= 8 ? ld64(p + n - 8) >> (8 * (8 - n)) : ld_short(p, n));
   return h;
+}
+
+/* Block lanes of a text of HBLOCK bytes or more. */
+typedef struct {
+  uint64_t a, b, c, d;
+} hlanes;
+
+static inline void hl_init(hlanes *l, uint64_t seed) {
+  l->a = seed;
+  l->b = seed ^ 0x27D4EB2F165667C5ull;
+  l->c = seed ^ 0x165667B19E3779F9ull;
+  l->d = seed ^ 0x85EBCA77C2B2AE63ull;
+}
+
+static inline void hl_blocks(hlanes *l, const unsigned char *p, size_t nblocks) {
+  uint64_t a = l->a, b = l->b, c = l->c, d = l->d;
+  while (nblocks-- > 0) {
+    a = hmix(a, ld64(p));
+    b = hmix(b, ld64(p + 8));
+    c = hmix(c, ld64(p + 16));
+    d = hmix(d, ld64(p + 24));
+    p += HBLOCK;
+  }
+  l->a = a;
+  l->b = b;
+  l->c = c;
+  l->d = d;
+}
+
+static inline uint64_t hl_fold(uint64_t seed, const hlanes *l) {
+  return hmix(hmix(hmix(hmix(seed, l->a), l->b), l->c), l->d);
+}
+
+uint32_t bvmS_hash(const char *str, size_t len) {
+  const unsigned char *s = (const unsigned char *)str;
+  uint64_t h = hseed(len);
+  if (len >= HBLOCK) {
+    hlanes l;
+    size_t nb = len / HBLOCK;
+    hl_init(&l, h);
+    hl_blocks(&l, s, nb);
+    h = hl_fold(h, &l);
+    s += nb * HBLOCK;
+    len -= nb * HBLOCK;
+  }
+  return hfinal(hwords(h, s, len));
+}
+
+/* Streaming forms of bvmS_hash over consecutive pieces of a text whose total
+ * length is known up front.  Short texts (< HBLOCK bytes): the pending bytes
+ * of the current word are kept in a register. */
+typedef struct {
+  uint64_t h, w; /* state; pending bytes of the current word (little-endian) */
+  size_t n;      /* number of pending bytes, 0..7 */
+} shash;
+
+static inline void sh_feed(shash *st, const unsigned char *p, size_t len) {
+  if (len == 0) return;
+  if (st->n > 0) { /* complete the pending word first */
+    size_t need = 8 - st->n;
+    if (len < need) {
+      st->w |= ld_short(p, len) << (8 * st->n);
+      st->n += len;
+      return;
+    }
+    st->h = hmix(st->h, st->w | ld_short(p, need) << (8 * st->n));
+    p += need;
+    len -= need;
+    st->n = 0;
+    st->w = 0;
+  }
+  if (len >= 8) {
+    const unsigned char *end = p + len;
+    do {
+      st->h = hmix(st->h, ld64(p));
+      p += 8;
+      len -= 8;
+    } while (len >= 8);
+    if (len > 0) st->w = ld64(end - 8) >> (8 * (8 - len));
+  } else if (len > 0) {
+    st->w = ld_short(p, len);
+  }
+  st->n = len;
+}
+
+static uint32_t sh_final(const shash *st) {
+  return hfinal(st->n > 0 ? hmix(st->h, st->w) : st->h);
+}
+
+/* Long texts (>= HBLOCK bytes): whole blocks go through the lanes, the
+ * bytes of an incomplete block wait in a buffer; at the end they are the
+ * tail (< HBLOCK bytes) hashed word by word after the fold. */
+typedef struct {
+  hlanes l;
+  uint64_t seed;
+  size_t n; /* pending bytes in buf, 0..HBLOCK-1 */
+  unsigned char buf[HBLOCK];
+} lhash;
+
+static void lh_feed(lhash *st, const unsigned char *p, size_t len) {
+  size_t nb;
+  if (st->n > 0) {
+    size_t k = HBLOCK - st->n;
+    if (len < k) {
+      memcpy(st->buf + st->n, p, len);
+      st->n += len;
+      return;
+    }
+    memcpy(st->buf + st->n, p, k);
+    hl_blocks(&st->l, st->buf, 1);
+    p += k;
+    len -= k;
+    st->n = 0;
+  }
+  nb = len / HBLOCK;
+  if (nb > 0) {
+    hl_blocks(&st->l, p, nb);
+    p += nb * HBLOCK;
+    len -= nb * HBLOCK;
+  }
+  if (len > 0) memcpy(st->buf, p, len);
+  st->n = len;
+}
+
+static uint32_t lh_final(const lhash *st) {
+  return hfinal(hwords(hl_fold(st->seed, &st->l), st->buf, st->n));
 }
 
 static int strtab_grow(bvm_vm *vm) {
@@ -68,26 +240,12 @@ bvm_str *bvmS_find(const bvm_vm *vm, const char *s, size_t len) {
   return NULL;
 }
 
-bvm_str *bvmS_intern(bvm_vm *vm, const char *s, size_t len, int perm) {
-  uint32_t h, b;
+/* Register a new string of `len` bytes with hash h (not yet in the set):
+ * grows the set if needed, allocates and links the object; the caller fills
+ * in the bytes (data[len] is already the terminating NUL).  NULL on error. */
+static bvm_str *intern_new(bvm_vm *vm, uint32_t h, size_t len, int perm) {
+  uint32_t b;
   bvm_str *p;
-  if (len > 0x7FFFFFF0u) {
-    bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
-    return NULL;
-  }
-  if (len > 0 && memchr(s, 0, len) != NULL) {
-    bvmE_raise(vm, BVM_ERR_TYPE, "strings cannot contain a NUL byte");
-    return NULL;
-  }
-  h = bvmS_hash(s, len);
-  if (vm->strtab != NULL) {
-    for (p = vm->strtab[h & vm->strtab_mask]; p != NULL; p = p->hnext) {
-      if (p->hash == h && p->len == len && memcmp(p->data, s, len) == 0) {
-        if (perm) p->hdr.flags |= BVMO_PERM;
-        return p;
-      }
-    }
-  }
   if (vm->strtab == NULL || vm->nstrings >= vm->strtab_mask + 1) {
     if (strtab_grow(vm) != BVM_OK) return NULL;
   }
@@ -101,13 +259,137 @@ bvm_str *bvmS_intern(bvm_vm *vm, const char *s, size_t len, int perm) {
   p->id = vm->next_str_id++;
   p->hash = h;
   p->len = (uint32_t)len;
-  if (len > 0) memcpy(p->data, s, len);
   p->data[len] = '\0';
   b = h & vm->strtab_mask;
   p->hnext = vm->strtab[b];
   vm->strtab[b] = p;
   vm->nstrings++;
   return p;
+}
+
+/* memcpy for the short texts that dominate string building: up to 16 bytes
+ * with two overlapping moves instead of a library call. */
+static inline void copy_bytes(char *d, const char *s, size_t n) {
+  if (n > 16) {
+    memcpy(d, s, n);
+  } else if (n >= 8) {
+    uint64_t a, b;
+    memcpy(&a, s, 8);
+    memcpy(&b, s + n - 8, 8);
+    memcpy(d, &a, 8);
+    memcpy(d + n - 8, &b, 8);
+  } else if (n >= 4) {
+    uint32_t a, b;
+    memcpy(&a, s, 4);
+    memcpy(&b, s + n - 4, 4);
+    memcpy(d, &a, 4);
+    memcpy(d + n - 4, &b, 4);
+  } else if (n > 0) {
+    d[0] = s[0];
+    d[n >> 1] = s[n >> 1];
+    d[n - 1] = s[n - 1];
+  }
+}
+
+/* Intern text known to be short enough and free of NUL bytes. */
+static inline bvm_str *intern_clean(bvm_vm *vm, const char *s, size_t len, int perm) {
+  uint32_t h = bvmS_hash(s, len);
+  bvm_str *p;
+  if (vm->strtab != NULL) {
+    for (p = vm->strtab[h & vm->strtab_mask]; p != NULL; p = p->hnext) {
+      if (p->hash == h && p->len == len && memcmp(p->data, s, len) == 0) {
+        if (perm) p->hdr.flags |= BVMO_PERM;
+        return p;
+      }
+    }
+  }
+  p = intern_new(vm, h, len, perm);
+  if (p != NULL) copy_bytes(p->data, s, len);
+  return p;
+}
+
+bvm_str *bvmS_intern(bvm_vm *vm, const char *s, size_t len, int perm) {
+  if (len > BVMS_MAXLEN) {
+    bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
+    return NULL;
+  }
+  if (len > 0 && memchr(s, 0, len) != NULL) {
+    bvmE_raise(vm, BVM_ERR_TYPE, "strings cannot contain a NUL byte");
+    return NULL;
+  }
+  return intern_clean(vm, s, len, perm);
+}
+
+bvm_value bvmS_intern_nonul(bvm_vm *vm, const char *s, size_t len) {
+  bvm_str *p;
+  if (len > BVMS_MAXLEN) {
+    bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
+    return BVMV_NIL;
+  }
+  p = intern_clean(vm, s, len, 0);
+  return p == NULL ? BVMV_NIL : bvmS_val(p);
+}
+
+/* Does string p hold the concatenation of parts[0..n)? (lengths match) */
+static int parts_equal(const bvm_str *p, const bvm_value *parts, int n) {
+  const char *d = p->data;
+  int i;
+  for (i = 0; i < n; i++) {
+    const bvm_str *q = bvmS_of(parts[i]);
+    if (q->len > 0 && memcmp(d, q->data, q->len) != 0) return 0;
+    d += q->len;
+  }
+  return 1;
+}
+
+bvm_value bvmS_concat(bvm_vm *vm, const bvm_value *parts, int n) {
+  size_t len = 0;
+  int i;
+  uint32_t h;
+  bvm_str *p;
+  char *d;
+  for (i = 0; i < n; i++) len += bvmS_of(parts[i])->len; /* each < 2^31: no overflow */
+  if (len > BVMS_MAXLEN) {
+    bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
+    return BVMV_NIL;
+  }
+  /* hash and look up the pieces, then build a new string in place: no
+   * temporary copy */
+  if (len < HBLOCK) {
+    shash st;
+    st.h = hseed(len);
+    st.w = 0;
+    st.n = 0;
+    for (i = 0; i < n; i++) {
+      const bvm_str *q = bvmS_of(parts[i]);
+      sh_feed(&st, (const unsigned char *)q->data, q->len);
+    }
+    h = sh_final(&st);
+  } else {
+    lhash st;
+    st.seed = hseed(len);
+    hl_init(&st.l, st.seed);
+    st.n = 0;
+    for (i = 0; i < n; i++) {
+      const bvm_str *q = bvmS_of(parts[i]);
+      lh_feed(&st, (const unsigned char *)q->data, q->len);
+    }
+    h = lh_final(&st);
+  }
+  if (vm->strtab != NULL) {
+    for (p = vm->strtab[h & vm->strtab_mask]; p != NULL; p = p->hnext) {
+      if (p->hash == h && p->len == len && parts_equal(p, parts, n)) return bvmS_val(p);
+    }
+  }
+  p = intern_new(vm, h, len, 0);
+  if (p == NULL) return BVMV_NIL;
+  d = p->data;
+  for (i = 0; i < n; i++) {
+    const bvm_str *q = bvmS_of(parts[i]);
+    copy_bytes(d, q->data, q->len);
+    d += q->len;
+  }
+  return bvmS_val(p);
 }
 
 int bvmS_cmp(const bvm_str *a, const bvm_str *b) {

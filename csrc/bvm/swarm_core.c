@@ -5,7 +5,9 @@
  *    record size of a closure, making a closure from a code address or a
  *    native index;
  *  - a table entry holding nil, for neighbors.map (B36 reproduced: nil
- *    results are entries, counted by count()).
+ *    results are entries, counted by count());
+ *  - the collection check at the host entry bvm_process_in;
+ *  - filling neighbors.poses in one go (bvm_neighbors_set).
  */
 #include "bvm_int.h"
 #include "msg.h"
@@ -58,5 +60,24 @@ int sw_table_put_keepnil(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v) {
   rc = bvmH_set_idx(vm, h, k, bvmV_mkint(0), &idx);
   if (rc != BVM_OK) return rc;
   if (idx >= 0) h->node[idx].val = BVMV_NIL;
+  return BVM_OK;
+}
+
+void sw_gc_check(bvm_vm *vm) { bvmG_hostcheck(vm); }
+
+int sw_poses_fill(bvm_vm *vm, bvm_value poses, uint32_t n, const uint16_t *ids,
+                  const float *dist, const float *azi, const float *ele, bvm_value nd,
+                  bvm_value na, bvm_value ne) {
+  bvm_table *p = bvmH_of(poses);
+  uint32_t i;
+  for (i = 0; i < n; i++) {
+    bvm_table *e = bvmH_new(vm);
+    if (e == NULL) return sw_fail(vm);
+    if (bvmH_set(vm, p, bvmV_mkint((int32_t)ids[i]), bvmH_val(e)) != BVM_OK ||
+        bvmH_set(vm, e, nd, bvmV_mkfloat(dist[i])) != BVM_OK ||
+        bvmH_set(vm, e, na, bvmV_mkfloat(azi[i])) != BVM_OK ||
+        bvmH_set(vm, e, ne, bvmV_mkfloat(ele[i])) != BVM_OK)
+      return sw_fail(vm);
+  }
   return BVM_OK;
 }

@@ -171,6 +171,12 @@ def _add_swarm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> No
     add_parser(sub)
 
 
+def _add_fly(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    from .groundstation.cli_fly import add_parser
+
+    add_parser(sub)
+
+
 def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     from .links.cli_emulate import add_parser
 
@@ -178,7 +184,8 @@ def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> 
 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
-COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm, _add_emulate]
+COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm, _add_fly,
+                               _add_emulate]
 
 
 def build_parser() -> argparse.ArgumentParser:

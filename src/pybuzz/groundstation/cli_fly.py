@@ -87,10 +87,15 @@ class _StatusPrinter:
         self.tty = out.isatty()
         self.lines = 0
 
+    def log(self, rid: int, line: str) -> None:
+        """A script's ``log()`` line, printed below the status block."""
+        self.out.write(f"[R{rid}] {line}\n")
+        self.lines = 0
+
     def __call__(self, gs: Any) -> None:
-        if gs.ticks % self.every:
+        if (gs.ticks - 1) % self.every:          # the first tick, then every `every`
             return
-        rows = [f"t={gs.clock.now():7.2f}s  phase={gs.phase}"] + \
+        rows = [f"t={gs.elapsed:7.2f}s  phase={gs.phase}"] + \
             [f"  {v.status_text()}" for v in gs.vehicles]
         if self.tty and self.lines:
             self.out.write(f"\x1b[{self.lines}F")
@@ -126,7 +131,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                            connect_timeout=args.timeout,
                            on_connect_error="skip" if args.skip_unreachable else "raise",
                            include_path=args.include or None, status=printer,
-                           log=lambda rid, line: stream.write(f"[R{rid}] {line}\n"))
+                           log=lambda rid, line: printer.log(rid, line))
     except BuzzCompileError:
         raise                                    # the CLI prints compile errors itself
     except OSError as exc:

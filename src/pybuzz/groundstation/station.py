@@ -49,6 +49,7 @@ import logging
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Union
@@ -202,6 +203,9 @@ class GroundStation:
                  vm_kwargs: Optional[Dict[str, Any]] = None) -> None:
         if not rate_hz > 0:
             raise ValueError("rate_hz must be > 0")
+        if rate_hz < 5.0:
+            logger.warning("rate_hz=%g: Crazyflies level off after 0.5 s without a setpoint",
+                           rate_hz)
         if on_connect_error not in ("raise", "skip"):
             raise ValueError("on_connect_error must be 'raise' or 'skip'")
         if not (on_identity_lost in ("land", "raise") or callable(on_identity_lost)):
@@ -232,6 +236,7 @@ class GroundStation:
         self.vehicles: List[Vehicle] = []
         self.sim_mocap = SimulatedMocap([], noise=mocap_noise)
         self.tracker: Optional[MarkerTracker] = None
+        self._tracked: List[Vehicle] = []
         self.hub: Any = None
         self.ticks = 0
         self.phase = "idle"           # idle, connected, takeoff, flying, landing, closed
@@ -239,6 +244,7 @@ class GroundStation:
         self._next_tick = 0.0
         self._pending_error: Optional[BaseException] = None
         self._hub_errors = 0
+        self._t0 = 0.0
 
     # ------------------------------------------------------------------ setup
     def _compile(self, script: Union[str, bytes, os.PathLike]) -> bytes:
@@ -274,7 +280,8 @@ class GroundStation:
         ``emu://N``: the emulator attached as ``emu://N`` is used, or one is
         created at ``start`` (default the origin) and stepped by the station;
         it is localised by a simulated mocap of the emulator.  Other
-        Crazyflies are localised by the ``mocap`` source (``light`` connect;
+        Crazyflies (and emulators, when a ``mocap`` source is given) are
+        localised by the ``mocap`` source (``light`` connect;
         ``start`` is then required, for the marker assignment) or, without a
         mocap source, by the on-board estimate (``light=False``, log blocks).
         """
@@ -374,6 +381,14 @@ class GroundStation:
             return
         if not self.vehicles:
             raise GroundStationError("no vehicle: add some with add_crazyflie / add_mavlink")
+        try:
+            self._connect()
+        except BaseException:
+            if self.phase != "closed":
+                self.close()
+            raise
+
+    def _connect(self) -> None:
         self.clock = self._pick_clock()
         owned = [v.emulator for v in self.vehicles if v.owns_emulator]
         if owned and not self.clock.virtual:
@@ -389,19 +404,14 @@ class GroundStation:
                 v.reason = str(exc)
                 logger.error("%s: %s", v.name, exc)
                 if self.on_connect_error == "raise":
-                    self._close_links()
-                    self._stop_emulators()
-                    self.phase = "closed"
                     raise
                 continue
             v.status = CONNECTED
             logger.info("%s: connected in %.2f s", v.name, time.monotonic() - t0)
         if not any(v.status == CONNECTED for v in self.vehicles):
-            self._stop_emulators()
-            self.phase = "closed"
             raise GroundStationError("no vehicle connected")
         self._setup_tracker()
-        self._next_tick = self.clock.now()
+        self._next_tick = self._t0 = self.clock.now()
         self._wait_telemetry()
         self._sense()
         for v in self.vehicles:
@@ -446,10 +456,15 @@ class GroundStation:
             if self.include_path:
                 kw.setdefault("include_path", self.include_path)
             vm = BuzzVM(robot_id=v.robot_id, **kw)
-            vm.load(self.bytecode)
+            v.vm = vm
+            try:
+                vm.load(self.bytecode)
+            except BuzzError as exc:           # the top level failed on this robot
+                self._set_status(v, FAILED, f"script error: {exc}")
+                logger.error("%s: %s", v.name, v.reason)
+                continue
             register_hooks(vm, v.recorder)
             self._publish(v, vm)
-            v.vm = vm
             self.hub.add(vm)
             v.in_hub = True
             self._check_hub_errors()
@@ -509,7 +524,6 @@ class GroundStation:
 
     def _identity_lost(self, v: Vehicle) -> None:
         err = IdentityLost(self._tracked.index(v), v.name, self.mocap_max_missing + 1)
-        logger.error("%s: %s", v.name, err)
         policy = self.on_identity_lost
         if policy == "raise":
             self._pending_error = err
@@ -624,14 +638,27 @@ class GroundStation:
         v.mode = None
         link = v.link
         if link is not None:
-            try:
-                link.land()          # best effort: it may still get through
-            except Exception as exc:  # noqa: BLE001 - any failure of a dead link
-                logger.debug("%s: land on a lost link: %s", v.name, exc)
-            try:
-                link.close(timeout=0.5)
-            except Exception as exc:  # noqa: BLE001
-                logger.debug("%s: close: %s", v.name, exc)
+            name = v.name
+
+            def give_up() -> None:
+                try:
+                    link.land()          # best effort: it may still get through
+                except Exception as exc:  # noqa: BLE001 - any failure of a dead link
+                    logger.debug("%s: land on a lost link: %s", name, exc)
+                try:
+                    link.close(timeout=0.5)
+                except Exception as exc:  # noqa: BLE001
+                    logger.debug("%s: close: %s", name, exc)
+
+            if v.kind == "mavlink" and not (self.clock is not None and self.clock.virtual):
+                # its commands wait for acknowledgements: never block the loop on them
+                if v.executor is None:
+                    v.executor = ThreadPoolExecutor(max_workers=1,
+                                                    thread_name_prefix=f"gs-R{v.robot_id}")
+                v.pending = None
+                v.executor.submit(give_up)
+            else:
+                give_up()
         self._set_status(v, LOST_LINK, reason)
 
     def _feed(self) -> None:
@@ -746,7 +773,9 @@ class GroundStation:
             try:
                 if v.mode == "position":
                     goal = v.target if v.target is not None else v.setpoint
+                    # clear of the others' positions and of where they are told to go
                     goal = self.safety.separate(k, goal, known)
+                    goal = self.safety.separate(k, goal, self._setpoints())
                     prev = v.setpoint if v.setpoint is not None else v.position
                     sp = self.safety.position_setpoint(prev, goal, self.dt)
                     v.setpoint = sp
@@ -759,6 +788,14 @@ class GroundStation:
             except LinkError as exc:
                 self._lose(v, f"setpoint failed: {exc}")
 
+    def _setpoints(self) -> NDArray[np.float64]:
+        """(N, 3) position setpoints of the flying vehicles (NaN for the others)."""
+        out = np.full((len(self.vehicles), 3), np.nan)
+        for k, v in enumerate(self.vehicles):
+            if v.status == FLYING and v.mode == "position" and v.setpoint is not None:
+                out[k] = v.setpoint
+        return out
+
     def _progress(self) -> None:
         """Take-off and landing completion."""
         assert self.clock is not None
@@ -766,7 +803,8 @@ class GroundStation:
         for v in self.vehicles:
             self._check_pending(v)
             z = v.position[2]
-            if v.status == TAKING_OFF and np.isfinite(z) and abs(z - v.altitude) < 0.1:
+            if (v.status == TAKING_OFF and np.isfinite(z) and abs(z - v.altitude) < 0.05
+                    and abs(v.velocity[2]) < 0.1):
                 self._set_status(v, FLYING)
                 v.setpoint = v.position.copy()
                 v.setpoint[2] = v.altitude
@@ -787,8 +825,9 @@ class GroundStation:
                     self._set_status(v, LANDED, v.reason)
                     logger.info("%s: landed", v.name)
                 elif now - v.status_changed > self.land_timeout:
-                    logger.error("%s: not landed after %.0f s", v.name, self.land_timeout)
-                    self._set_status(v, LANDED, "land timeout")
+                    logger.error("%s: landing not confirmed after %.0f s", v.name,
+                                 self.land_timeout)
+                    self._set_status(v, LANDED, f"{v.reason}; landing not confirmed")
 
     # ------------------------------------------------------------------ the loop
     def tick(self) -> None:
@@ -843,8 +882,8 @@ class GroundStation:
         self._next_tick = self.clock.now()
         end = self.clock.now() + float(duration)
         while self.clock.now() < end - 1e-9:
-            if not any(v.status == FLYING for v in self.vehicles):
-                logger.warning("no vehicle flying: the behaviour stops early")
+            if not any(v.in_hub for v in self.vehicles):
+                logger.warning("no vehicle left in the swarm: the behaviour stops early")
                 break
             self.tick()
 
@@ -904,15 +943,28 @@ class GroundStation:
         self._stop_emulators()
         if self.hub is not None:
             self.hub.close()
+        for v in self.vehicles:
+            if v.vm is not None and not v.vm.closed:
+                v.vm.close()
+            v.in_hub = False
         self.phase = "closed"
 
     def _close_links(self) -> None:
-        for v in self.vehicles:
-            if v.link is not None and v.link.is_open:
-                try:
-                    v.link.close(timeout=1.0)
-                except Exception as exc:  # noqa: BLE001
-                    logger.warning("%s: close failed: %s", v.name, exc)
+        """Close the open links in parallel (each close is bounded by 1 s)."""
+        def close(v: Vehicle) -> None:
+            assert v.link is not None
+            try:
+                v.link.close(timeout=1.0)
+            except Exception as exc:  # noqa: BLE001 - report, close the others
+                logger.warning("%s: close failed: %s", v.name, exc)
+
+        threads = [threading.Thread(target=close, args=(v,), daemon=True,
+                                    name=f"gs-close-R{v.robot_id}")
+                   for v in self.vehicles if v.link is not None and v.link.is_open]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join(2.0)
 
     def _stop_emulators(self) -> None:
         if self._runner is not None:
@@ -932,10 +984,14 @@ class GroundStation:
         self.close()
 
     # ------------------------------------------------------------------ status
+    @property
+    def elapsed(self) -> float:
+        """Loop time (s) since :meth:`connect`."""
+        return self.clock.now() - self._t0 if self.clock is not None else 0.0
+
     def status_line(self) -> str:
         """One line: loop time, then ``R<id> status (x,y,z)`` per vehicle."""
-        t = self.clock.now() if self.clock is not None else 0.0
-        return f"t={t:6.2f}s " + " | ".join(v.status_text() for v in self.vehicles)
+        return f"t={self.elapsed:6.2f}s " + " | ".join(v.status_text() for v in self.vehicles)
 
     def positions(self) -> NDArray[np.float64]:
         """(N, 3) latest known positions, in the order of :attr:`vehicles`."""

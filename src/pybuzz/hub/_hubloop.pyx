@@ -39,6 +39,8 @@ import numpy as np
 import pybuzz._bvm as _bvm_module
 
 cdef extern from "hub_api.h":
+    int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *dist,
+                          const float *azi, const float *ele) noexcept
     const char *hub_api_names[]
     size_t HUB_API_COUNT
     void hub_api_set(size_t i, void *addr)
@@ -334,7 +336,6 @@ cdef class HubLoop:
     cdef bvm_vm **raw
     cdef uint16_t *ids
     cdef uint8_t *active
-    cdef size_t *gc_mark
     cdef list vms
     cdef list recorders
     cdef readonly double vm_time
@@ -348,7 +349,6 @@ cdef class HubLoop:
         self.raw = NULL
         self.ids = NULL
         self.active = NULL
-        self.gc_mark = NULL
         self.vms = []
         self.recorders = []
         self.oversized = []
@@ -358,7 +358,6 @@ cdef class HubLoop:
         free(self.raw)
         free(self.ids)
         free(self.active)
-        free(self.gc_mark)
 
     def set_robots(self, list vms, list recorders, active, ids):
         """Install the robots (BuzzVM list, Recorder-or-None list, active flags, robot ids)."""
@@ -377,12 +376,10 @@ cdef class HubLoop:
         free(self.raw)
         free(self.ids)
         free(self.active)
-        free(self.gc_mark)
-        self.gc_mark = <size_t *>malloc((n + 1) * sizeof(size_t))
         self.raw = <bvm_vm **>malloc((n + 1) * sizeof(bvm_vm *))
         self.ids = <uint16_t *>malloc((n + 1) * sizeof(uint16_t))
         self.active = <uint8_t *>malloc(n + 1)
-        if self.raw == NULL or self.ids == NULL or self.active == NULL or self.gc_mark == NULL:
+        if self.raw == NULL or self.ids == NULL or self.active == NULL:
             self.n = 0
             raise MemoryError()
         for k in range(n):
@@ -391,10 +388,8 @@ cdef class HubLoop:
             self.ids[k] = <uint16_t>ids[k]
             if bv.vm == NULL:       # closed: kept as an inactive slot
                 self.active[k] = 0
-                self.gc_mark[k] = 0
                 continue
             self.active[k] = 1 if active[k] else 0
-            self.gc_mark[k] = _gc_mark(bvm_memory_used(bv.vm))
         self.n = n
         self.vms = list(vms)
         self.recorders = list(recorders)
@@ -494,8 +489,51 @@ cdef class HubLoop:
         ``budget``: packet size in bytes (<= 0: unlimited).
         Errors are appended to :attr:`errors` as ``(slot, stage, exception)``.
         """
+        cdef int n = self.n, k
+        cdef int64_t e
+        cdef uint16_t *nb_ids
+        cdef const double[:, ::1] pz
+        cdef const int32_t[::1] in_rows
+        cdef bint have_pose = pose is not None
+        cdef bint have_in = inbox is not None and inbox.plan_ptr is not None
+        if nb_ptr.shape[0] != n + 1:
+            raise ValueError("nb_ptr must have n + 1 entries")
+        if nb_idx.shape[0] != nb_ptr[n] or dist.shape[0] != nb_idx.shape[0] or \
+                azim.shape[0] != nb_idx.shape[0] or elev.shape[0] != nb_idx.shape[0]:
+            raise ValueError("neighbour arrays of inconsistent lengths")
+        if have_pose:
+            pz = pose
+            if pz.shape[0] != n or pz.shape[1] != 6:
+                raise ValueError("pose must be an (n, 6) float64 array")
+        if have_in:
+            in_rows = inbox_rows
+            if in_rows.shape[0] != n:
+                raise ValueError("inbox_rows must have n entries")
+            for k in range(n):
+                if in_rows[k] >= inbox.nrows:
+                    raise ValueError("inbox row out of range")
+        for e in range(nb_idx.shape[0]):
+            if nb_idx[e] < 0 or nb_idx[e] >= n:
+                raise ValueError("neighbour index out of range")
+        # robot id of every neighbour entry (for bvm_neighbors_set)
+        nb_ids = <uint16_t *>malloc((nb_idx.shape[0] + 1) * sizeof(uint16_t))
+        if nb_ids == NULL:
+            raise MemoryError()
+        try:
+            for e in range(nb_idx.shape[0]):
+                nb_ids[e] = self.ids[nb_idx[e]]
+            return self._run_robots(nb_ptr, nb_ids, dist, azim, elev, pose, inbox, inbox_rows,
+                                    budget)
+        finally:
+            free(nb_ids)
+
+    cdef Outbox _run_robots(self, const int64_t[::1] nb_ptr, const uint16_t *nb_ids,
+                            const float[::1] dist, const float[::1] azim, const float[::1] elev,
+                            pose, Outbox inbox, inbox_rows, int64_t budget):
+        """The loop of :meth:`run_step` over the robots (arguments checked)."""
         cdef int n = self.n, k, rc
-        cdef int64_t e, m, m0, m1
+        cdef int64_t e, m, m0, m1, e0
+        cdef uint32_t deg
         cdef int32_t row, src
         cdef bvm_vm *vm
         cdef BuzzVM bv
@@ -515,28 +553,13 @@ cdef class HubLoop:
         cdef uint64_t rej0
         cdef int64_t rej_acc = 0
         cdef object rec
-        if nb_ptr.shape[0] != n + 1:
-            raise ValueError("nb_ptr must have n + 1 entries")
-        if nb_idx.shape[0] != nb_ptr[n] or dist.shape[0] != nb_idx.shape[0] or \
-                azim.shape[0] != nb_idx.shape[0] or elev.shape[0] != nb_idx.shape[0]:
-            raise ValueError("neighbour arrays of inconsistent lengths")
         if have_pose:
             pz = pose
-            if pz.shape[0] != n or pz.shape[1] != 6:
-                raise ValueError("pose must be an (n, 6) float64 array")
         if have_in:
             in_ptr = inbox.plan_ptr
             in_src = inbox.plan_src
             in_keep = inbox.plan_keep
             in_rows = inbox_rows
-            if in_rows.shape[0] != n:
-                raise ValueError("inbox_rows must have n entries")
-            for k in range(n):
-                if in_rows[k] >= inbox.nrows:
-                    raise ValueError("inbox row out of range")
-        for e in range(nb_idx.shape[0]):
-            if nb_idx[e] < 0 or nb_idx[e] >= n:
-                raise ValueError("neighbour index out of range")
         self.errors = []
         self.oversized = []
         t_start = _now()
@@ -559,12 +582,12 @@ cdef class HubLoop:
                 self._fail(k, STAGE_NEIGHBORS, BVM_ERR_STATE)
                 continue
             # 1. neighbours
-            rc = bvm_neighbors_reset(vm)
-            if rc == BVM_OK:
-                for e in range(nb_ptr[k], nb_ptr[k + 1]):
-                    rc = bvm_neighbor_add(vm, self.ids[nb_idx[e]], dist[e], azim[e], elev[e])
-                    if rc != BVM_OK:
-                        break
+            e0 = nb_ptr[k]
+            deg = <uint32_t>(nb_ptr[k + 1] - e0)
+            if deg == 0:
+                rc = bvm_neighbors_set(vm, 0, NULL, NULL, NULL, NULL)
+            else:
+                rc = bvm_neighbors_set(vm, deg, nb_ids + e0, &dist[e0], &azim[e0], &elev[e0])
             if rc != BVM_OK:
                 self._fail(k, STAGE_NEIGHBORS, rc)
                 continue
@@ -642,14 +665,9 @@ cdef class HubLoop:
                 out._append(msg, mlen)
                 bvm_out_pop(vm)
             out.mptr[k + 1] = out.nmsg
-            # The VM collects only at interpreter safe points (allocating
-            # instructions, calls, back jumps): a step() that never reaches
-            # one would accumulate the neighbour tables and messages the hub
-            # creates.  Collect here when the heap grew well past the VM's
-            # own trigger (2 x live).
-            if bvm_memory_used(vm) > self.gc_mark[k]:
-                bvm_gc(vm)
-                self.gc_mark[k] = _gc_mark(bvm_memory_used(vm))
+            # (no explicit collection: the VM collects the neighbour tables,
+            # pose and decoded messages the hub creates at its next host
+            # entry, bvm_process_in / bvm_call_name, when its debt is due)
         t1 = _now()
         self.vm_time = vm_acc
         self.hub_time = (t1 - t_start) - vm_acc
@@ -729,7 +747,3 @@ def _closed_error():
     from pybuzz.errors import BuzzStateError
     return BuzzStateError("invalid state: the VM is closed", code="STATE")
 
-
-cdef inline size_t _gc_mark(size_t live) noexcept:
-    """Heap size above which the hub forces a collection (see run_step)."""
-    return 2 * live + 48 * 1024

@@ -19,6 +19,8 @@
 #define HUB_API_FUNCS(X)                                                                  \
   X(int, bvm_neighbors_reset, (bvm_vm *))                                                 \
   X(int, bvm_neighbor_add, (bvm_vm *, uint16_t, float, float, float))                     \
+  X(int, bvm_neighbors_set,                                                                \
+    (bvm_vm *, uint32_t, const uint16_t *, const float *, const float *, const float *))  \
   X(int, bvm_in_push, (bvm_vm *, uint16_t, const uint8_t *, size_t))                      \
   X(int, bvm_process_in, (bvm_vm *))                                                      \
   X(int, bvm_process_out, (bvm_vm *))                                                     \
@@ -77,6 +79,7 @@ static int hub_api_complete(void) {
 
 #define bvm_neighbors_reset (hub_api.bvm_neighbors_reset)
 #define bvm_neighbor_add (hub_api.bvm_neighbor_add)
+#define bvm_neighbors_set (hub_api.bvm_neighbors_set)
 #define bvm_in_push (hub_api.bvm_in_push)
 #define bvm_process_in (hub_api.bvm_process_in)
 #define bvm_process_out (hub_api.bvm_process_out)

@@ -103,6 +103,7 @@ def _make_driver_class() -> type:
             if v is not None and getattr(v, "transmit", None) == self._receive_from_vehicle:
                 v.transmit = None
             self._vehicle = None
+            self._in.put(None)       # wake a blocked receive_packet: close_link joins its reader
 
         def pause(self) -> None:
             pass

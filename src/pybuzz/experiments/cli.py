@@ -1,0 +1,103 @@
+"""``pybuzz experiment``: reproduce the studies in emulation.
+
+::
+
+    pybuzz experiment fabric [--flights 5] [--seed S] [--out DIR] [--jobs N]
+                             [--fabric-mass KG] [--measured-payload]
+                             [--station groundstation|direct] [--no-plots] [--no-progress]
+
+``fabric`` runs the protocol of "Decentralized collaborative transport of
+fabrics using micro-UAVs" (1 flight without fabric nor formation control,
+``--flights`` spring-damper, ``--flights`` Lennard-Jones; 3 emulated
+Crazyflies each) and writes the correlation table, per-controller mu and
+sigma, plots and raw trajectories into ``--out`` (default
+``fabric-results``); the table is also printed.  A fabric heavier than the
+fleet can lift is refused (exit status 2) before anything flies.
+
+The module exposes :func:`add_parser` (registers ``experiment`` on an
+``argparse`` sub-parsers object, with ``func=run``) and :func:`run`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Optional, TextIO
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
+               ) -> argparse.ArgumentParser:
+    """Register ``experiment`` (with its ``fabric`` sub-command), ``func=run``."""
+    p = subparsers.add_parser("experiment", help="reproduce a study in emulation",
+                              description="Reproduce a study's experiments with emulated "
+                                          "vehicles.")
+    sub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT")
+    sub.required = True
+    f = sub.add_parser(
+        "fabric", help="collaborative fabric transport by 3 Crazyflies (11 flights)",
+        description="The fabric-transport protocol: 1 flight without fabric nor formation "
+                    "control, N spring-damper and N Lennard-Jones flights of 3 emulated "
+                    "Crazyflies; writes the correlation table, mu/sigma, plots and "
+                    "trajectories.")
+    f.add_argument("--flights", type=int, default=5,
+                   help="flights per formation controller (default 5)")
+    f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
+    f.add_argument("--out", default="fabric-results", metavar="DIR",
+                   help="output directory (default fabric-results)")
+    f.add_argument("--jobs", type=int, default=1, help="flights run in parallel processes")
+    f.add_argument("--fabric-mass", type=float, default=None, metavar="KG",
+                   help="fabric mass in kg (default 0.012)")
+    f.add_argument("--measured-payload", action="store_true",
+                   help="use the measured 18 g payload per Crazyflie instead of the 15 g "
+                        "specification")
+    f.add_argument("--station", choices=("groundstation", "direct"), default="groundstation",
+                   help="fly through the GroundStation and emulated Crazyflie links "
+                        "(default) or set the bodies' setpoints directly")
+    f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
+        stderr: Optional[TextIO] = None) -> int:
+    """Execute ``pybuzz experiment ...``; returns the exit status."""
+    out = stdout if stdout is not None else sys.stdout
+    err = stderr if stderr is not None else sys.stderr
+    if args.experiment != "fabric":       # pragma: no cover - argparse restricts it
+        err.write(f"pybuzz experiment: unknown experiment {args.experiment!r}\n")
+        return 2
+    from .fabric.config import PAYLOAD_MEASURED, FlightConfig, PayloadTooHeavy, check_payload
+    from .fabric.protocol import run_protocol, study_comparison, write_outputs
+    from ..analysis.tables import markdown_table
+
+    if args.flights < 1 or args.jobs < 1:
+        err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
+        return 2
+    changes: dict[str, object] = {"station": args.station}
+    if args.fabric_mass is not None:
+        changes["fabric_mass"] = float(args.fabric_mass)
+    if args.measured_payload:
+        changes["payload_capacity"] = PAYLOAD_MEASURED
+    try:
+        base = FlightConfig(**changes)  # type: ignore[arg-type]
+        check_payload(base)
+    except PayloadTooHeavy as exc:
+        err.write(f"pybuzz experiment fabric: {exc}\n")
+        return 2
+    except ValueError as exc:
+        err.write(f"pybuzz experiment fabric: {exc}\n")
+        return 2
+    result = run_protocol(args.flights, args.seed, base, jobs=args.jobs,
+                          progress=not args.no_progress)
+    paths = write_outputs(result, args.out, plots=not args.no_plots)
+    out.write(markdown_table(result.table))
+    out.write("\n")
+    out.write(study_comparison(result))
+    worst = min(f.min_separation for fl in result.flights.values() for f in fl)
+    limited = sum(f.thrust_limited for fl in result.flights.values() for f in fl)
+    out.write(f"\n{sum(len(fl) for fl in result.flights.values())} flights in "
+              f"{result.wall_time:.1f} s; closest approach {worst * 100:.1f} cm; "
+              f"{limited} flight(s) at the thrust limit; {len(paths)} files in {args.out}\n")
+    return 0

@@ -1,0 +1,237 @@
+"""The study's protocol: 11 flights, the correlation table, plots and logs.
+
+``run_protocol(flights=5, seed=S)`` flies 1 flight without fabric nor
+formation control, ``flights`` with the spring-damper controller and
+``flights`` with the Lennard-Jones controller (the study: 1 + 5 + 5), each
+a pure function of its :class:`FlightConfig` and a seed derived from ``S``
+and the flight's index (:func:`.config.flight_seed`), so the flights can be
+farmed out to processes (``jobs``) with identical results.
+
+:func:`write_outputs` writes into a directory:
+
+* ``table.md`` / ``table.csv`` -- the correlation table in the study's
+  layout (:func:`pybuzz.analysis.markdown_table` / ``csv_table``) with the
+  per-controller mean and sample standard deviation;
+* ``summary.json`` -- per flight: seed, rho_x, rho_y, mean, minimum
+  separation, thrust/tilt saturation, spacing; per controller mu and sigma;
+  the study's values; runtime;
+* ``trajectories/<flight>.csv`` -- the raw trajectories (the loader's format,
+  :func:`pybuzz.analysis.load_csv`);
+* ``plots/<flight>_trajectory.png`` (the analysed window's paths with the
+  formation triangle every 2 s), ``plots/<flight>_deviation_x.png`` and
+  ``_deviation_y.png`` (deviation from constant velocity against time).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ...analysis.deviation import Cooperation
+from ...analysis.mocap import FlightLog, write_csv
+from ...analysis.tables import STUDY_RESULTS, csv_table, group_stats, markdown_table
+from .config import CONDITIONS, FlightConfig, FlightResult, check_payload, flight_seed
+from .flight import run_flight
+
+__all__ = ["ProtocolResult", "protocol_flights", "run_protocol", "write_outputs", "slug"]
+
+logger = logging.getLogger(__name__)
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def slug(condition: str, index: int) -> str:
+    """File stem of flight ``index`` (1-based) of ``condition``: ``spring_damper_3``."""
+    return f"{condition.lower().replace('-', '_').replace(' ', '_')}_{index}"
+
+
+def protocol_flights(flights: int = 5, seed: int = 0, base: Optional[FlightConfig] = None
+                     ) -> List[Tuple[str, FlightConfig, int]]:
+    """``(condition, config, seed)`` of every flight, in the study's order."""
+    if flights < 1:
+        raise ValueError("flights must be >= 1")
+    b = base if base is not None else FlightConfig()
+    plan: List[Tuple[str, FlightConfig, int]] = []
+    for name, (controller, fabric) in CONDITIONS.items():
+        n = 1 if controller == "none" else flights
+        cfg = b.with_(controller=controller, fabric=fabric)
+        for _ in range(n):
+            plan.append((name, cfg, flight_seed(seed, len(plan))))
+    return plan
+
+
+@dataclass
+class ProtocolResult:
+    """The flights of one protocol run, grouped by condition (study order)."""
+
+    flights: Dict[str, List[FlightResult]] = field(default_factory=dict)
+    seed: int = 0
+    wall_time: float = 0.0
+
+    @property
+    def table(self) -> Dict[str, List[Cooperation]]:
+        """``{condition: [Cooperation]}`` for the analysis tables."""
+        return {name: [f.cooperation for f in fl] for name, fl in self.flights.items()}
+
+    def stats(self) -> Dict[str, Tuple[float, float]]:
+        """``{condition: (mu, sigma)}`` of the per-flight means (groups of 2+)."""
+        out = {}
+        for name, fl in self.flights.items():
+            if len(fl) > 1:
+                st = group_stats([f.cooperation for f in fl])
+                out[name] = (st.mu, st.sigma)
+        return out
+
+
+def _run(item: Tuple[str, FlightConfig, int]) -> Tuple[str, FlightResult]:
+    name, cfg, s = item
+    return name, run_flight(cfg, s)
+
+
+def run_protocol(flights: int = 5, seed: int = 0, base: Optional[FlightConfig] = None,
+                 jobs: int = 1, progress: bool = True,
+                 on_flight: Optional[Callable[[str, FlightResult], None]] = None) -> ProtocolResult:
+    """Fly the protocol (see the module docstring); ``jobs > 1`` runs the
+    flights in that many processes (same results)."""
+    plan = protocol_flights(flights, seed, base)
+    for _, cfg, _ in plan:           # refuse before anything flies
+        check_payload(cfg)
+    t0 = time.perf_counter()
+    res = ProtocolResult({name: [] for name in CONDITIONS}, seed)
+    bar: Any = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(plan), desc="fabric flights", unit="flight", leave=False)
+    try:
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                outcomes = ex.map(_run, plan)
+                for name, fr in outcomes:
+                    res.flights[name].append(fr)
+                    if on_flight is not None:
+                        on_flight(name, fr)
+                    if bar is not None:
+                        bar.update(1)
+        else:
+            for item in plan:
+                name, fr = _run(item)
+                res.flights[name].append(fr)
+                if on_flight is not None:
+                    on_flight(name, fr)
+                if bar is not None:
+                    bar.set_postfix_str(f"{name} rho={fr.cooperation.mean:+.2f}")
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    res.wall_time = time.perf_counter() - t0
+    return res
+
+
+def _flight_summary(name: str, index: int, fr: FlightResult) -> Dict[str, Any]:
+    c = fr.cooperation
+    return {"condition": name, "flight": index, "file": slug(name, index), "seed": fr.seed,
+            "rho_x": c.rho_x, "rho_y": c.rho_y, "rho_mean": c.mean,
+            "window": [fr.window_start, fr.window_end],
+            "min_separation_m": fr.min_separation,
+            "thrust_limited_steps": list(fr.thrust_limited_steps),
+            "saturated_steps": list(fr.saturated_steps),
+            "max_thrust_fraction": fr.max_thrust_fraction,
+            "spacing_range_m": list(fr.spacing_range), "control_steps": fr.control_steps,
+            "station": fr.station, "wall_time_s": fr.wall_time,
+            "script_errors": list(fr.scripts_errors)}
+
+
+def study_comparison(result: ProtocolResult, digits: int = 2) -> str:
+    """Markdown: this run's per-flight means and mu/sigma beside the study's."""
+    lines = ["| Condition | this run: (ρ̄x + ρ̄y)/2 | μ | σ | study: (ρ̄x + ρ̄y)/2 | μ | σ |",
+             "|---|---|---|---|---|---|---|"]
+    for name, fl in result.flights.items():
+        ours = [f.cooperation for f in fl]
+        theirs = STUDY_RESULTS.get(name, [])
+
+        def cells(vals: Sequence[Cooperation]) -> Tuple[str, str, str]:
+            if not vals:
+                return "", "", ""
+            means = ", ".join(f"{v.mean:.{digits}f}" for v in vals)
+            if len(vals) < 2:
+                return means, "", ""
+            st = group_stats(vals)
+            return means, f"{st.mu:.{digits}f}", f"{st.sigma:.{digits}f}"
+
+        lines.append(f"| {name} | " + " | ".join(cells(ours)) + " | "
+                     + " | ".join(cells(theirs)) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: ProtocolResult, out: PathLike, plots: bool = True) -> Dict[str, Path]:
+    """Write the tables, summary, raw trajectories and plots into ``out``."""
+    d = Path(out)
+    (d / "trajectories").mkdir(parents=True, exist_ok=True)
+    paths: Dict[str, Path] = {}
+    table = result.table
+    paths["table.md"] = d / "table.md"
+    paths["table.md"].write_text(markdown_table(table), encoding="utf-8")
+    paths["table.csv"] = d / "table.csv"
+    paths["table.csv"].write_text(csv_table(table), encoding="utf-8")
+    paths["comparison.md"] = d / "comparison.md"
+    paths["comparison.md"].write_text(study_comparison(result), encoding="utf-8")
+    flights = []
+    for name, fl in result.flights.items():
+        for i, fr in enumerate(fl, start=1):
+            stem = slug(name, i)
+            p = d / "trajectories" / f"{stem}.csv"
+            write_csv(p, FlightLog(fr.t, fr.positions, list(fr.robots)))
+            paths[f"trajectories/{stem}.csv"] = p
+            flights.append(_flight_summary(name, i, fr))
+    if plots:
+        from ...analysis.plots import deviation_plot, trajectory_plot
+
+        (d / "plots").mkdir(exist_ok=True)
+        for name, fl in result.flights.items():
+            for i, fr in enumerate(fl, start=1):
+                stem = slug(name, i)
+                sl = fr.window_slice()
+                t, p = fr.t[sl], fr.positions[sl]
+                c = fr.cooperation
+                title = f"{name} {i}: ρ̄x = {c.rho_x:.2f}, ρ̄y = {c.rho_y:.2f}"
+                for suffix, fn in (("trajectory", lambda q: trajectory_plot(
+                        t, p, q, robots=fr.robots, every=2.0, title=title)),
+                                   ("deviation_x", lambda q: deviation_plot(
+                        t, p, q, axis=0, robots=fr.robots, title=title)),
+                                   ("deviation_y", lambda q: deviation_plot(
+                        t, p, q, axis=1, robots=fr.robots, title=title))):
+                    q = d / "plots" / f"{stem}_{suffix}.png"
+                    fn(q)
+                    paths[f"plots/{stem}_{suffix}.png"] = q
+    base = next(iter(fl for fl in result.flights.values() if fl))[0].config
+    cfg = asdict(base)
+    cfg.pop("controller")
+    cfg.pop("fabric")
+    summary = {
+        "seed": result.seed, "wall_time_s": result.wall_time,
+        "stats": {k: {"mu": mu, "sigma": s} for k, (mu, s) in result.stats().items()},
+        "study": {k: {"rho_mean": [v.mean for v in vals],
+                      **({"mu": group_stats(vals).mu, "sigma": group_stats(vals).sigma}
+                         if len(vals) > 1 else {})}
+                  for k, vals in STUDY_RESULTS.items()},
+        "flights": flights, "config": cfg}
+    paths["summary.json"] = d / "summary.json"
+    paths["summary.json"].write_text(json.dumps(summary, indent=2, default=_json_default) + "\n",
+                                     encoding="utf-8")
+    return paths
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
