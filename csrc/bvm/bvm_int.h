@@ -197,8 +197,8 @@ struct bvm_vm {
 void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize);
 #define bvmA_new(vm, sz) bvmA_realloc((vm), NULL, 0, (sz))
 #define bvmA_free(vm, p, sz) ((void)bvmA_realloc((vm), (p), (sz), 0))
-/* Return the cached free blocks to the allocator: all of them (keep == 0)
- * or, when they exceed keep bytes, all of them as well (mem.c). */
+/* Return cached free blocks to the allocator: all of them (keep == 0) or
+ * as many as needed (largest first) to leave at most keep bytes (mem.c). */
 void bvmA_trim(bvm_vm *vm, size_t keep);
 /* Allocate a collectable object of `size` bytes with type tag tt, linked
  * into vm->allgc.  NULL (error raised) on failure. */

@@ -55,9 +55,11 @@ static inline void fl_push(bvm_vm *vm, unsigned c, void *b) {
 void bvmA_trim(bvm_vm *vm, size_t keep) {
   unsigned c;
   if (vm->mem_free <= keep && keep != 0) return;
-  for (c = 1; c <= BVMA_NCLASS; c++) {
+  /* largest classes first, until at most `keep` bytes stay cached */
+  for (c = BVMA_NCLASS; c >= 1 && (keep == 0 || vm->mem_free > keep); c--) {
     void *b;
-    while ((b = fl_pop(vm, c)) != NULL) vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
+    while ((keep == 0 || vm->mem_free > keep) && (b = fl_pop(vm, c)) != NULL)
+      vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
   }
 }
 
@@ -87,7 +89,19 @@ static void *sys_alloc(bvm_vm *vm, void *p, size_t osize, size_t n) {
 void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize) {
   unsigned oc, nc;
   void *np;
-  if (p == NULL) osize = 0;
+  /* fast paths: a new small block from its list, a small block freed */
+  if (p == NULL) {
+    nc = size_class(nsize);
+    if (BVM_LIKELY(nc != 0) && vm->freelist[nc] != NULL && !over_limit(vm, nsize)) {
+      vm->mem_used += nsize;
+      return fl_pop(vm, nc);
+    }
+    osize = 0;
+  } else if (nsize == 0 && (oc = size_class(osize)) != 0) {
+    fl_push(vm, oc, p);
+    vm->mem_used -= osize;
+    return NULL;
+  }
   oc = size_class(osize);
   if (nsize == 0) {
     if (p != NULL) {

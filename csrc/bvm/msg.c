@@ -877,15 +877,31 @@ static int cmp_order(const void *pa, const void *pb) {
   return a->seq > b->seq ? -1 : (a->seq < b->seq ? 1 : 0); /* newest first */
 }
 
+/* Sort by cmp (a total order: sequence numbers are unique, so every
+ * algorithm gives the same result): insertion sort for the usual handful
+ * of messages, qsort beyond. */
+static void sort_in(sw_in *v, uint32_t n, int (*cmp)(const void *, const void *)) {
+  uint32_t i, j;
+  if (n > 24) {
+    qsort(v, n, sizeof(sw_in), cmp);
+    return;
+  }
+  for (i = 1; i < n; i++) {
+    sw_in x = v[i];
+    for (j = i; j > 0 && cmp(&v[j - 1], &x) > 0; j--) v[j] = v[j - 1];
+    v[j] = x;
+  }
+}
+
 /* Sort the pending messages into processing order. */
 static void sort_incoming(sw_msgstate *st) {
   uint32_t i, j;
   if (st->nin < 2) return;
-  qsort(st->in, st->nin, sizeof(sw_in), cmp_rid_seq);
+  sort_in(st->in, st->nin, cmp_rid_seq);
   for (i = 0; i < st->nin; i = j) {
     for (j = i; j < st->nin && st->in[j].rid == st->in[i].rid; j++) st->in[j].first = st->in[i].seq;
   }
-  qsort(st->in, st->nin, sizeof(sw_in), cmp_order);
+  sort_in(st->in, st->nin, cmp_order);
 }
 
 /* Handle one message; BVM_OK when handled or rejected, else the error. */

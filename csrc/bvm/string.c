@@ -16,16 +16,19 @@
 /* longest string (the 31-bit length field, with room for the header) */
 #define BVMS_MAXLEN 0x7FFFFFF0u
 
-/* The hash: the bytes as little-endian 64-bit words (the last one padded
- * with zero bytes), each mixed into a 64-bit state seeded with the length,
- * then a final avalanche (MurmurHash3's fmix64).  Texts of HBLOCK bytes or
- * more first run their whole HBLOCK-byte blocks through four independent
- * lanes (one word each, so the multiplications overlap), which are then
- * folded into the state; the rest goes word by word as for short texts.
- * Every byte counts, so long strings that differ anywhere spread over the
- * chains, at about one instruction per byte.  bvmS_hash and the streaming
- * hashers below (used to intern a concatenation without building it first)
- * compute the same function. */
+/* The hash.  Texts shorter than HBLOCK bytes (names, keys, numbers turned
+ * into text) use FNV-1a over every byte: cheap for a few bytes, and keys
+ * that differ in their last characters ("k1", "k2", ...) land in nearby
+ * chains, which keeps big tables of such keys cache-friendly.  Longer texts
+ * run their whole HBLOCK-byte blocks through four independent lanes of a
+ * 64-bit multiply-rotate mix (one little-endian word each, so the
+ * multiplications overlap), fold the lanes into a state seeded with the
+ * length, mix the remaining bytes word by word (the last word padded with
+ * zero bytes) and end with MurmurHash3's fmix64.  Every byte counts, so long
+ * strings that differ anywhere spread over the chains, at about one
+ * instruction per byte.  bvmS_hash and the streaming hashers of bvmS_concat
+ * (which interns a concatenation without building it first) compute the
+ * same function. */
 #define HK1 0x9E3779B97F4A7C15ull
 #define HK2 0xC2B2AE3D27D4EB4Full
 #define HBLOCK 32u
@@ -109,12 +112,21 @@ static inline uint64_t hl_fold(uint64_t seed, const hlanes *l) {
   return hmix(hmix(hmix(hmix(seed, l->a), l->b), l->c), l->d);
 }
 
+#define FNV_BASIS 2166136261u
+#define FNV_PRIME 16777619u
+
 uint32_t bvmS_hash(const char *str, size_t len) {
   const unsigned char *s = (const unsigned char *)str;
-  uint64_t h = hseed(len);
-  if (len >= HBLOCK) {
+  uint64_t h;
+  if (len < HBLOCK) {
+    uint32_t f = FNV_BASIS ^ (uint32_t)len;
+    size_t i;
+    for (i = 0; i < len; i++) f = (f ^ s[i]) * FNV_PRIME;
+    return f;
+  } else {
     hlanes l;
     size_t nb = len / HBLOCK;
+    h = hseed(len);
     hl_init(&l, h);
     hl_blocks(&l, s, nb);
     h = hl_fold(h, &l);
@@ -122,47 +134,6 @@ uint32_t bvmS_hash(const char *str, size_t len) {
     len -= nb * HBLOCK;
   }
   return hfinal(hwords(h, s, len));
-}
-
-/* Streaming forms of bvmS_hash over consecutive pieces of a text whose total
- * length is known up front.  Short texts (< HBLOCK bytes): the pending bytes
- * of the current word are kept in a register. */
-typedef struct {
-  uint64_t h, w; /* state; pending bytes of the current word (little-endian) */
-  size_t n;      /* number of pending bytes, 0..7 */
-} shash;
-
-static inline void sh_feed(shash *st, const unsigned char *p, size_t len) {
-  if (len == 0) return;
-  if (st->n > 0) { /* complete the pending word first */
-    size_t need = 8 - st->n;
-    if (len < need) {
-      st->w |= ld_short(p, len) << (8 * st->n);
-      st->n += len;
-      return;
-    }
-    st->h = hmix(st->h, st->w | ld_short(p, need) << (8 * st->n));
-    p += need;
-    len -= need;
-    st->n = 0;
-    st->w = 0;
-  }
-  if (len >= 8) {
-    const unsigned char *end = p + len;
-    do {
-      st->h = hmix(st->h, ld64(p));
-      p += 8;
-      len -= 8;
-    } while (len >= 8);
-    if (len > 0) st->w = ld64(end - 8) >> (8 * (8 - len));
-  } else if (len > 0) {
-    st->w = ld_short(p, len);
-  }
-  st->n = len;
-}
-
-static uint32_t sh_final(const shash *st) {
-  return hfinal(st->n > 0 ? hmix(st->h, st->w) : st->h);
 }
 
 /* Long texts (>= HBLOCK bytes): whole blocks go through the lanes, the
@@ -348,23 +319,23 @@ bvm_value bvmS_concat(bvm_vm *vm, const bvm_value *parts, int n) {
   uint32_t h;
   bvm_str *p;
   char *d;
-  for (i = 0; i < n; i++) len += bvmS_of(parts[i])->len; /* each < 2^31: no overflow */
-  if (len > BVMS_MAXLEN) {
-    bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
-    return BVMV_NIL;
+  for (i = 0; i < n; i++) {
+    len += bvmS_of(parts[i])->len; /* both terms <= BVMS_MAXLEN: no overflow */
+    if (len > BVMS_MAXLEN) {
+      bvmE_raise(vm, BVM_ERR_MEMORY, "string too long");
+      return BVMV_NIL;
+    }
   }
   /* hash and look up the pieces, then build a new string in place: no
    * temporary copy */
   if (len < HBLOCK) {
-    shash st;
-    st.h = hseed(len);
-    st.w = 0;
-    st.n = 0;
+    uint32_t f = FNV_BASIS ^ (uint32_t)len;
     for (i = 0; i < n; i++) {
       const bvm_str *q = bvmS_of(parts[i]);
-      sh_feed(&st, (const unsigned char *)q->data, q->len);
+      const unsigned char *c = (const unsigned char *)q->data, *e = c + q->len;
+      while (c < e) f = (f ^ *c++) * FNV_PRIME;
     }
-    h = sh_final(&st);
+    h = f;
   } else {
     lhash st;
     st.seed = hseed(len);

@@ -15,7 +15,8 @@ from pybuzz.experiments.cli import add_parser, run
 from pybuzz.experiments.fabric.config import (PAYLOAD_MEASURED, FlightConfig, FlightResult,
                                               PayloadTooHeavy, check_payload, flight_seed)
 from pybuzz.experiments.fabric.flight import controller_globals, run_flight
-from pybuzz.experiments.fabric.protocol import protocol_flights, run_protocol, write_outputs
+from pybuzz.experiments.fabric.protocol import (ProtocolResult, protocol_flights, run_protocol,
+                                                write_outputs)
 
 #: a shorter flight than the protocol's (the window stays the study's 7 s)
 SHORT = dict(takeoff_duration=2.0, hover_duration=0.3, settle=1.5, tail=0.0)
@@ -153,9 +154,23 @@ def test_controller_globals() -> None:
     assert controller_globals(FlightConfig(controller="none", fabric=False))["w_form"] == 0.0
 
 
-def test_outputs_written_and_loadable(tmp_path: Path) -> None:
-    base = FlightConfig(**SHORT)
-    res = run_protocol(1, seed=2, base=base, progress=False)
+@pytest.fixture(scope="module")
+def short_protocol() -> ProtocolResult:
+    """The protocol with one flight per controller, short flights."""
+    return run_protocol(1, seed=2, base=FlightConfig(**SHORT), progress=False)
+
+
+def test_parallel_protocol_is_identical(short_protocol: ProtocolResult) -> None:
+    par = run_protocol(1, seed=2, base=FlightConfig(**SHORT), progress=False, jobs=2)
+    assert list(par.flights) == list(short_protocol.flights)
+    for name, fl in short_protocol.flights.items():
+        assert [f.seed for f in par.flights[name]] == [f.seed for f in fl]
+        for a, b in zip(par.flights[name], fl):
+            assert a.same_trajectory(b) and a.cooperation == b.cooperation
+
+
+def test_outputs_written_and_loadable(tmp_path: Path, short_protocol: ProtocolResult) -> None:
+    res = short_protocol
     paths = write_outputs(res, tmp_path)
     names = sorted(p.relative_to(tmp_path).as_posix() for p in paths.values())
     stems = ["no_fabric_1", "spring_damper_1", "lennard_jones_1"]
@@ -194,3 +209,28 @@ def test_direct_station_flies_the_same_protocol() -> None:
     assert np.max(np.abs(r.positions[w] - g.positions[w])) < 0.05
     with pytest.raises(ValueError, match="unknown station 'radio'"):
         FlightConfig(station="radio")
+
+
+def test_cli_runs_the_protocol(tmp_path: Path) -> None:
+    out, err = io.StringIO(), io.StringIO()
+    d = tmp_path / "res"
+    code = run(_parse("experiment", "fabric", "--flights", "1", "--seed", "4", "--no-plots",
+                      "--no-progress", "--out", str(d)), stdout=out, stderr=err)
+    assert code == 0, err.getvalue()
+    text = out.getvalue()
+    assert text.startswith("| Condition | ρ̄x | ρ̄y | (ρ̄x + ρ̄y)/2 |\n|---|---|---|---|\n| No Fabric |")
+    assert "| Spring-Damper | " in text and "| Lennard-Jones | " in text
+    assert text.endswith(f"0 flight(s) at the thrust limit; 7 files in {d}\n")
+    assert text.startswith((d / "table.md").read_text(encoding="utf-8"))
+    assert sorted(p.name for p in (d / "trajectories").iterdir()) == [
+        "lennard_jones_1.csv", "no_fabric_1.csv", "spring_damper_1.csv"]
+
+
+def test_cli_missing_scripts(tmp_path: Path) -> None:
+    out, err = io.StringIO(), io.StringIO()
+    code = run(_parse("experiment", "fabric", "--scripts", str(tmp_path), "--out",
+                      str(tmp_path / "x")), stdout=out, stderr=err)
+    assert code == 2 and out.getvalue() == ""
+    assert err.getvalue() == (
+        f"pybuzz experiment fabric: {tmp_path}/spring_damper.bzz: controller script not found "
+        "(set PYBUZZ_SCRIPTS_DIR to the directory of the Buzz scripts)\n")

@@ -4,7 +4,8 @@
 
     pybuzz experiment fabric [--flights 5] [--seed S] [--out DIR] [--jobs N]
                              [--fabric-mass KG] [--measured-payload]
-                             [--station groundstation|direct] [--no-plots] [--no-progress]
+                             [--station groundstation|direct] [--scripts DIR]
+                             [--no-plots] [--no-progress]
 
 ``fabric`` runs the protocol of "Decentralized collaborative transport of
 fabrics using micro-UAVs" (1 flight without fabric nor formation control,
@@ -20,6 +21,7 @@ The module exposes :func:`add_parser` (registers ``experiment`` on an
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from typing import Optional, TextIO
 
@@ -54,6 +56,9 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
     f.add_argument("--station", choices=("groundstation", "direct"), default="groundstation",
                    help="fly through the GroundStation and emulated Crazyflie links "
                         "(default) or set the bodies' setpoints directly")
+    f.add_argument("--scripts", default=None, metavar="DIR",
+                   help="directory of spring_damper.bzz and lennard_jones.bzz (default: "
+                        "$PYBUZZ_SCRIPTS_DIR, else the source tree's buzz_scripts/)")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -68,7 +73,9 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     if args.experiment != "fabric":       # pragma: no cover - argparse restricts it
         err.write(f"pybuzz experiment: unknown experiment {args.experiment!r}\n")
         return 2
-    from .fabric.config import PAYLOAD_MEASURED, FlightConfig, PayloadTooHeavy, check_payload
+    from .fabric.config import (CONTROLLERS, PAYLOAD_MEASURED, FlightConfig, PayloadTooHeavy,
+                                check_payload)
+    from .fabric.flight import script_path
     from .fabric.protocol import run_protocol, study_comparison, write_outputs
     from ..analysis.tables import markdown_table
 
@@ -83,15 +90,23 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     try:
         base = FlightConfig(**changes)  # type: ignore[arg-type]
         check_payload(base)
-    except PayloadTooHeavy as exc:
+        for controller in CONTROLLERS:
+            script_path(base.with_(controller=controller), args.scripts)
+    except (PayloadTooHeavy, ValueError, FileNotFoundError) as exc:
         err.write(f"pybuzz experiment fabric: {exc}\n")
         return 2
-    except ValueError as exc:
-        err.write(f"pybuzz experiment fabric: {exc}\n")
+    if args.station == "groundstation" and importlib.util.find_spec("cflib") is None:
+        err.write("pybuzz experiment fabric: the ground station flies through cflib: install "
+                  "it (pip install 'pybuzz[crazyflie]') or use --station direct\n")
         return 2
+    plots = not args.no_plots
+    if plots and importlib.util.find_spec("matplotlib") is None:
+        err.write("pybuzz experiment fabric: matplotlib is not installed: no plots "
+                  "(pip install 'pybuzz[plot]')\n")
+        plots = False
     result = run_protocol(args.flights, args.seed, base, jobs=args.jobs,
-                          progress=not args.no_progress)
-    paths = write_outputs(result, args.out, plots=not args.no_plots)
+                          progress=not args.no_progress, scripts_dir=args.scripts)
+    paths = write_outputs(result, args.out, plots=plots)
     out.write(markdown_table(result.table))
     out.write("\n")
     out.write(study_comparison(result))

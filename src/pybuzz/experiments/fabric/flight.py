@@ -27,6 +27,7 @@ the take-off): no cflib needed, and about as fast.
 """
 from __future__ import annotations
 
+import importlib.util
 import logging
 import math
 import os
@@ -186,6 +187,9 @@ class GroundStationFlight:
 
     def __init__(self, config: FlightConfig, script: Path, params: dict[str, float],
                  record: Recorder, world: FabricWorld) -> None:
+        if importlib.util.find_spec("cflib") is None:
+            raise RuntimeError("station 'groundstation' flies through cflib: install it "
+                               "(pip install 'pybuzz[crazyflie]') or use station='direct'")
         from ...groundstation import GroundStation, SafetyConfig, VirtualClock
         from ...links.emulated import driver
         from .world import WorldCrazyflie
@@ -252,6 +256,9 @@ class GroundStationFlight:
         self.control_steps = gs.ticks - t0
         for err in gs.hub.errors if gs.hub is not None else []:
             self.errors.append(str(err))
+        for v in gs.vehicles:
+            if v.status != "flying":
+                self.errors.append(f"{v.name}: {v.status} ({v.reason})")
         self._recording = False
         world.tracking = False
         gs.land_all()

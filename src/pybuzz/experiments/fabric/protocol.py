@@ -38,7 +38,7 @@ from ...analysis.deviation import Cooperation
 from ...analysis.mocap import FlightLog, write_csv
 from ...analysis.tables import STUDY_RESULTS, csv_table, group_stats, markdown_table
 from .config import CONDITIONS, FlightConfig, FlightResult, check_payload, flight_seed
-from .flight import run_flight
+from .flight import run_flight, script_path
 
 __all__ = ["ProtocolResult", "protocol_flights", "run_protocol", "write_outputs", "slug"]
 
@@ -90,19 +90,23 @@ class ProtocolResult:
         return out
 
 
-def _run(item: Tuple[str, FlightConfig, int]) -> Tuple[str, FlightResult]:
-    name, cfg, s = item
-    return name, run_flight(cfg, s)
+def _run(item: Tuple[str, FlightConfig, int, Optional[str]]) -> Tuple[str, FlightResult]:
+    name, cfg, s, scripts_dir = item
+    return name, run_flight(cfg, s, scripts_dir)
 
 
 def run_protocol(flights: int = 5, seed: int = 0, base: Optional[FlightConfig] = None,
                  jobs: int = 1, progress: bool = True,
-                 on_flight: Optional[Callable[[str, FlightResult], None]] = None) -> ProtocolResult:
+                 on_flight: Optional[Callable[[str, FlightResult], None]] = None,
+                 scripts_dir: Optional[PathLike] = None) -> ProtocolResult:
     """Fly the protocol (see the module docstring); ``jobs > 1`` runs the
-    flights in that many processes (same results)."""
-    plan = protocol_flights(flights, seed, base)
-    for _, cfg, _ in plan:           # refuse before anything flies
+    flights in that many processes (same results).  ``scripts_dir``: the
+    directory of the Buzz controllers (default: see :func:`.flight.script_path`)."""
+    sd = None if scripts_dir is None else os.fspath(scripts_dir)
+    plan = [(name, cfg, s, sd) for name, cfg, s in protocol_flights(flights, seed, base)]
+    for _, cfg, _, _ in plan:        # refuse before anything flies
         check_payload(cfg)
+        script_path(cfg, sd)
     t0 = time.perf_counter()
     res = ProtocolResult({name: [] for name in CONDITIONS}, seed)
     bar: Any = None
