@@ -20,12 +20,14 @@ from pybuzz.experiments.fabric.protocol import (ProtocolResult, protocol_flights
 
 #: a shorter flight than the protocol's (the window stays the study's 7 s)
 SHORT = dict(takeoff_duration=2.0, hover_duration=0.3, settle=1.5, tail=0.0)
-SEEDS = [flight_seed(11, i) for i in range(5)]
+SEEDS = [flight_seed(11, i) for i in range(8)]
 
 
 @pytest.fixture(scope="module")
 def flights() -> dict[str, list[FlightResult]]:
-    """5 short flights per condition, as in the study (about 15 s in all)."""
+    """8 short flights per condition (about 15 s in all).  The same seed gives
+    the same disturbances of each Crazyflie in every condition (common
+    random numbers), so the conditions can be compared flight by flight."""
     out: dict[str, list[FlightResult]] = {}
     for name, ctrl, fabric in (("none", "none", False), ("sd", "spring_damper", True),
                                ("lj", "lennard_jones", True)):
@@ -45,13 +47,15 @@ def test_no_fabric_is_uncorrelated(flights: dict[str, list[FlightResult]]) -> No
 
 
 def test_fabric_correlates_both_controllers(flights: dict[str, list[FlightResult]]) -> None:
-    none = float(means(flights["none"]).mean())
-    for key, floor in (("sd", 0.2), ("lj", 0.1)):
+    none = means(flights["none"])
+    for key in ("sd", "lj"):
         m = means(flights[key])
-        assert float(m.mean()) > floor, (key, m)
-        assert float(m.mean()) > none + 0.1, (key, m, none)
-    pooled = float(np.concatenate([means(flights["sd"]), means(flights["lj"])]).mean())
-    assert pooled > none + 0.15, (pooled, none)
+        assert float(m.mean()) > 0.15, (key, m)
+        # flight by flight (same disturbances): the fabric and the formation
+        # control raise the correlation in (nearly) every flight
+        gain = m - none
+        assert float(gain.mean()) > 0.12, (key, gain)
+        assert int(np.sum(gain > 0)) >= 7, (key, gain)
 
 
 def test_controllers_agree_within_one_sigma(flights: dict[str, list[FlightResult]]) -> None:

@@ -169,3 +169,11 @@ def test_extpos_feed_and_light_params(emu_swarm) -> None:
         assert v.params["kalman.initialX"] == 1.0
         with pytest.raises(LinkError, match="parameter 'deck.bcFlow2' has no known type"):
             link.set_param("deck.bcFlow2", 1)
+
+
+def test_light_link_error_after_connect_marks_disconnected(emu_swarm) -> None:
+    """cflib reports a link error of a light connection as connection_failed."""
+    with CrazyflieLink("emu://102", light=True, auto_stream=False) as link:
+        assert link.state.connected
+        link.cf.connection_failed.call("emu://102", "Too many packets lost")
+        assert not link.state.connected

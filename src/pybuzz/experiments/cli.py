@@ -49,7 +49,7 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                    help="output directory (default fabric-results)")
     f.add_argument("--jobs", type=int, default=1, help="flights run in parallel processes")
     f.add_argument("--fabric-mass", type=float, default=None, metavar="KG",
-                   help="fabric mass in kg (default 0.012)")
+                   help="fabric mass in kg (default 0.020)")
     f.add_argument("--measured-payload", action="store_true",
                    help="use the measured 18 g payload per Crazyflie instead of the 15 g "
                         "specification")

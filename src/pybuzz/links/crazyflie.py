@@ -107,6 +107,11 @@ class CrazyflieLink(Link):
         failure: list = []
 
         def failed(uri: str, msg: str) -> None:
+            if self._open:
+                # After a light connect cflib never reaches its CONNECTED state, so a
+                # link error later is reported as connection_failed, not _lost.
+                self._lost(uri, msg)
+                return
             failure.append(msg)
             done.set()
 

@@ -62,9 +62,10 @@ class FlightConfig:
     #: whether the fabric is tied to the Crazyflies
     fabric: bool = True
     n_uavs: int = 3
-    #: fabric: mass (kg), side of the equilateral sheet (m), nodes per side,
-    #: length of the fishing lines (m)
-    fabric_mass: float = 0.012
+    #: fabric: mass (kg; the study does not give it: 20 g is 6.7 g per
+    #: Crazyflie, well under the 14.9 g it can carry), side of the
+    #: equilateral sheet (m), nodes per side, length of the fishing lines (m)
+    fabric_mass: float = 0.020
     fabric_side: float = 0.5
     fabric_nodes: int = 7
     line_length: float = 0.05
