@@ -10,7 +10,7 @@ import glob
 import os
 
 from Cython.Build import cythonize
-from setuptools import Extension, setup
+from setuptools import Extension, find_packages, setup
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -51,6 +51,13 @@ hub_ext = Extension(
 )
 
 setup(
+    # the top-level buzz_scripts/ directory is installed as pybuzz/buzz_scripts/
+    packages=[*find_packages("src"), "pybuzz.buzz_scripts"],
+    package_dir={"": "src", "pybuzz.buzz_scripts": "buzz_scripts"},
+    package_data={
+        "pybuzz": ["py.typed", "stdlib/*.bzz", "*.pyi", "*.pyx", "*.pxd", "hub/*.pyx", "hub/*.h"],
+        "pybuzz.buzz_scripts": ["*.bzz"],
+    },
     ext_modules=cythonize(
         [ext, hub_ext],
         language_level=3,

@@ -177,6 +177,12 @@ def _add_fly(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     add_parser(sub)
 
 
+def _add_experiment(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    from .experiments.cli import add_parser
+
+    add_parser(sub)
+
+
 def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     from .links.cli_emulate import add_parser
 
@@ -185,7 +191,7 @@ def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
 COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm, _add_fly,
-                               _add_emulate]
+                               _add_emulate, _add_experiment]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -101,3 +101,17 @@ def test_markdown_and_csv_layout() -> None:
     assert "- Spring-Damper: μ = 0.33, σ = 0.20 (n = 5)" in full
     assert "- Lennard-Jones: μ = 0.34, σ = 0.20 (n = 5)" in full
     assert full.count("\n|") == 12  # header rule + 11 flights
+
+
+def test_study_published_means_give_the_papers_mu_and_sigma() -> None:
+    from pybuzz.analysis.tables import STUDY_MEANS
+    assert STUDY_MEANS["Spring-Damper"] == [0.59, 0.48, 0.29, 0.17, 0.12]
+    assert STUDY_MEANS["Lennard-Jones"] == [0.57, 0.17, 0.44, 0.41, 0.10]
+    for name, mu, sigma in (("Spring-Damper", 0.33, 0.20), ("Lennard-Jones", 0.34, 0.20)):
+        vals = np.asarray(STUDY_MEANS[name])
+        assert round(float(vals.mean()), 2) == mu
+        assert round(float(vals.std(ddof=1)), 2) == sigma
+    # the published column is the mean of rho_x and rho_y up to the authors' rounding
+    for name, flights in STUDY_RESULTS.items():
+        for coop, published in zip(flights, STUDY_MEANS[name]):
+            assert abs(coop.mean - published) <= 0.005 + 1e-12

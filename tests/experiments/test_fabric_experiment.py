@@ -1,5 +1,7 @@
 """The fabric-transport experiment (pybuzz.experiments.fabric): short flights
-of the study's protocol through CommHub + Buzz VMs + the fabric physics."""
+of the study's protocol through the GroundStation (CommHub + Buzz VMs, cflib
+to emulated Crazyflies) over the fabric physics; the table, plots and logs;
+the weight limit; the CLI."""
 from __future__ import annotations
 
 import argparse

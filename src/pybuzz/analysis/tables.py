@@ -18,7 +18,7 @@ import numpy as np
 
 from .deviation import Cooperation
 
-__all__ = ["GroupStats", "group_stats", "markdown_table", "csv_table", "STUDY_RESULTS"]
+__all__ = ["GroupStats", "group_stats", "markdown_table", "csv_table", "STUDY_RESULTS", "STUDY_MEANS"]
 
 #: The study's reported values (Table I): condition -> list of (rho_x, rho_y).
 STUDY_RESULTS: dict[str, list[Cooperation]] = {
@@ -27,6 +27,15 @@ STUDY_RESULTS: dict[str, list[Cooperation]] = {
                       Cooperation(0.31, 0.03), Cooperation(0.29, -0.06)],
     "Lennard-Jones": [Cooperation(0.47, 0.67), Cooperation(0.43, -0.08), Cooperation(0.68, 0.20),
                       Cooperation(0.55, 0.28), Cooperation(0.26, -0.06)],
+}
+
+#: The study's published (rho_x + rho_y) / 2 column of Table I. The authors
+#: averaged unrounded correlations, so two entries differ in the last digit from
+#: the mean of the rounded rho_x and rho_y above (0.12 not 0.115, 0.41 not 0.415).
+STUDY_MEANS: dict[str, list[float]] = {
+    "No Fabric": [0.01],
+    "Spring-Damper": [0.59, 0.48, 0.29, 0.17, 0.12],
+    "Lennard-Jones": [0.57, 0.17, 0.44, 0.41, 0.10],
 }
 
 

@@ -58,7 +58,7 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                         "(default) or set the bodies' setpoints directly")
     f.add_argument("--scripts", default=None, metavar="DIR",
                    help="directory of spring_damper.bzz and lennard_jones.bzz (default: "
-                        "$PYBUZZ_SCRIPTS_DIR, else the source tree's buzz_scripts/)")
+                        "$PYBUZZ_SCRIPTS_DIR, else the Buzz scripts shipped with PyBuzz)")
     f.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

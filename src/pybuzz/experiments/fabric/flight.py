@@ -30,7 +30,6 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any, Callable, Union
@@ -39,29 +38,21 @@ import numpy as np
 
 from ...analysis.deviation import cooperation
 from ...physics.catenary import CatenaryError
+from ... import paths
 from .config import CONTROLLERS, FlightConfig, FlightResult, check_payload
 from .tuning import script_globals, tune_for_payload
 from .world import FabricWorld, pairwise_distances
 
-__all__ = ["run_flight", "DirectStation", "controller_globals", "script_path", "SCRIPTS_DIR"]
+__all__ = ["run_flight", "DirectStation", "controller_globals", "script_path"]
 
 logger = logging.getLogger(__name__)
-
-#: the repository's Buzz scripts (spring_damper.bzz, lennard_jones.bzz) in a
-#: source checkout; ``PYBUZZ_SCRIPTS_DIR`` overrides it (installed packages)
-SCRIPTS_DIR = Path(__file__).resolve().parents[4] / "buzz_scripts"
 
 Recorder = Callable[[FabricWorld], None]
 
 
 def script_path(config: FlightConfig, scripts_dir: Union[str, Path, None] = None) -> Path:
     """The Buzz script flown by ``config.controller``."""
-    if scripts_dir is not None:
-        d = Path(scripts_dir)
-    elif os.environ.get("PYBUZZ_SCRIPTS_DIR"):
-        d = Path(os.environ["PYBUZZ_SCRIPTS_DIR"])
-    else:
-        d = SCRIPTS_DIR
+    d = Path(scripts_dir) if scripts_dir is not None else paths.scripts_dir()
     p = d / CONTROLLERS[config.controller]
     if not p.exists():
         raise FileNotFoundError(f"{p}: controller script not found "

@@ -36,7 +36,7 @@ import numpy as np
 
 from ...analysis.deviation import Cooperation
 from ...analysis.mocap import FlightLog, write_csv
-from ...analysis.tables import STUDY_RESULTS, csv_table, group_stats, markdown_table
+from ...analysis.tables import STUDY_MEANS, csv_table, group_stats, markdown_table
 from .config import CONDITIONS, FlightConfig, FlightResult, check_payload, flight_seed
 from .flight import run_flight, script_path
 
@@ -157,19 +157,18 @@ def study_comparison(result: ProtocolResult, digits: int = 2) -> str:
     """Markdown: this run's per-flight means and mu/sigma beside the study's."""
     lines = ["| Condition | this run: (ρ̄x + ρ̄y)/2 | μ | σ | study: (ρ̄x + ρ̄y)/2 | μ | σ |",
              "|---|---|---|---|---|---|---|"]
+    def cells(means: Sequence[float]) -> Tuple[str, str, str]:
+        if not means:
+            return "", "", ""
+        text = ", ".join(f"{m:.{digits}f}" for m in means)
+        if len(means) < 2:
+            return text, "", ""
+        arr = np.asarray(means, dtype=float)
+        return text, f"{arr.mean():.{digits}f}", f"{arr.std(ddof=1):.{digits}f}"
+
     for name, fl in result.flights.items():
-        ours = [f.cooperation for f in fl]
-        theirs = STUDY_RESULTS.get(name, [])
-
-        def cells(vals: Sequence[Cooperation]) -> Tuple[str, str, str]:
-            if not vals:
-                return "", "", ""
-            means = ", ".join(f"{v.mean:.{digits}f}" for v in vals)
-            if len(vals) < 2:
-                return means, "", ""
-            st = group_stats(vals)
-            return means, f"{st.mu:.{digits}f}", f"{st.sigma:.{digits}f}"
-
+        ours = [f.cooperation.mean for f in fl]
+        theirs = STUDY_MEANS.get(name, [])
         lines.append(f"| {name} | " + " | ".join(cells(ours)) + " | "
                      + " | ".join(cells(theirs)) + " |")
     return "\n".join(lines) + "\n"
@@ -222,10 +221,10 @@ def write_outputs(result: ProtocolResult, out: PathLike, plots: bool = True) -> 
     summary = {
         "seed": result.seed, "wall_time_s": result.wall_time,
         "stats": {k: {"mu": mu, "sigma": s} for k, (mu, s) in result.stats().items()},
-        "study": {k: {"rho_mean": [v.mean for v in vals],
-                      **({"mu": group_stats(vals).mu, "sigma": group_stats(vals).sigma}
+        "study": {k: {"rho_mean": vals,
+                      **({"mu": float(np.mean(vals)), "sigma": float(np.std(vals, ddof=1))}
                          if len(vals) > 1 else {})}
-                  for k, vals in STUDY_RESULTS.items()},
+                  for k, vals in STUDY_MEANS.items()},
         "flights": flights, "config": cfg}
     paths["summary.json"] = d / "summary.json"
     paths["summary.json"].write_text(json.dumps(summary, indent=2, default=_json_default) + "\n",
