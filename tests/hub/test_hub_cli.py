@@ -71,13 +71,14 @@ def test_log_lines_are_prefixed_and_summary_printed(tmp_path):
                    "delivered 0, dropped 0, oversized 0\n")
 
 
-def test_plain_progress_fallback(tmp_path):
+def test_progress_bar_on_stderr(tmp_path):
     script = tmp_path / "idle.bzz"
     script.write_text("function init() {}\nfunction step() {}\n")
     rc, out, err = _run(str(script), "--robots", "2", "--steps", "20")
     assert rc == 0 and out == ""
-    assert err.splitlines()[:2] == ["step 2/20", "step 4/20"]
-    assert "step 20/20" in err
+    assert "0/20 [" in err and "step/s" in err        # tqdm's bar was drawn
+    rc, out, err = _run(str(script), "--robots", "2", "--steps", "20", "--no-progress")
+    assert rc == 0 and "/20 [" not in err and "step/s" not in err
 
 
 def test_flocking_saves_trajectories(tmp_path):

@@ -19,7 +19,7 @@ XY plane, commanded by two host functions the script may call each step:
   frame, clipped to ``--max-speed``) until the next command.
 
 Each robot's ``log`` lines are printed prefixed with ``[R<id>] ``; a progress
-bar (tqdm if installed, otherwise a plain counter) goes to standard error,
+bar (tqdm) goes to standard error,
 and so do failures and a summary.  Exit status: 0, or 1 if a robot failed.
 
 The module exposes :func:`add_parser` (registers the sub-command on an
@@ -115,33 +115,16 @@ class Kinematics:
 
 
 class _Progress:
-    """tqdm when available, else a plain counter on stderr every 10%."""
+    """A tqdm progress bar on ``stream`` (nothing when disabled)."""
 
     def __init__(self, total: int, enabled: bool, stream: TextIO) -> None:
-        self.total = total
-        self.enabled = enabled
-        self.stream = stream
-        self.bar: Any = None
-        self.n = 0
-        if enabled:
-            try:
-                from tqdm import tqdm  # type: ignore[import-untyped]
-            except ImportError:
-                tqdm = None
-            if tqdm is not None:
-                self.bar = tqdm(total=total, unit="step", file=stream, leave=False)
+        from tqdm import tqdm
+
+        self.bar: Any = tqdm(total=total, unit="step", file=stream, leave=False) if enabled else None
 
     def update(self) -> None:
-        self.n += 1
-        if not self.enabled:
-            return
         if self.bar is not None:
             self.bar.update(1)
-            return
-        step = max(1, self.total // 10)
-        if self.n % step == 0 or self.n == self.total:
-            self.stream.write(f"step {self.n}/{self.total}\n")
-            self.stream.flush()
 
     def close(self) -> None:
         if self.bar is not None:

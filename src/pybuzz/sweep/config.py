@@ -170,8 +170,13 @@ def load(path: Union[str, "os.PathLike[str]"]) -> SweepConfig:
 
 
 def _suggest(key: str, choices: Sequence[str]) -> str:
-    close = difflib.get_close_matches(key, list(choices), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    """`` (did you mean 'a' or 'b'?)``: keys starting with ``key``, then close ones."""
+    close = [c for c in choices if c.startswith(key) and c != key]
+    close += [c for c in difflib.get_close_matches(key, list(choices), n=2) if c not in close]
+    close = close[:3]
+    if not close:
+        return ""
+    return f" (did you mean {' or '.join(repr(c) for c in close)}?)"
 
 
 def _field_types(cls: type) -> Dict[str, Any]:

@@ -173,7 +173,8 @@ class _InlineBackend(_Backend):
     def submit(self, experiment: str, payload: Sequence[Payload]) -> cf.Future:
         f: cf.Future = cf.Future()
         try:
-            f.set_result(run_batch(experiment, payload))
+            with compile_cache():
+                f.set_result(run_batch(experiment, payload))
         except BaseException as exc:    # pragma: no cover - run_batch catches run errors
             f.set_exception(exc)
         self._done.append(f)
@@ -261,7 +262,7 @@ class _DaskBackend(_Backend):
                 logger.debug("closing %r failed", obj, exc_info=True)
 
 
-def _worker_env() -> Dict[str, str]:
+def worker_env() -> Dict[str, str]:
     """PYTHONPATH for spawned workers: where this pybuzz is imported from first."""
     here = str(Path(__file__).resolve().parents[2])
     old = os.environ.get("PYTHONPATH", "")
@@ -273,8 +274,8 @@ def _local_cluster(workers: int) -> Tuple[Any, Any]:
     from distributed import Client, LocalCluster
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
-                           env=_worker_env())
+                           dashboard_address=":0", silence_logs=logging.ERROR,
+                           env=worker_env())
     return Client(cluster), cluster
 
 
@@ -444,7 +445,9 @@ def sweep(config: Union[SweepConfig, Mapping[str, Any], PathLike], client: Any =
             batches: Deque[Tuple[List[WorkUnit], int]] = collections.deque(
                 (todo[i:i + bsize], 0) for i in range(0, len(todo), bsize))
             inflight: Dict[Any, Tuple[List[WorkUnit], int]] = {}
-            max_inflight = be.slots * 2
+            # a few batches queued per slot keep the workers busy; not more, so
+            # that a 10k-run sweep does not flood the scheduler
+            max_inflight = 1 if isinstance(be, _InlineBackend) else be.slots * 2
             logger.info("%s: %d runs to do (%d done) in batches of %d on %s (%d slots)",
                         cfg.name, len(todo), skipped, bsize, be.name, be.slots)
             while batches or inflight:
@@ -469,19 +472,22 @@ def sweep(config: Union[SweepConfig, Mapping[str, Any], PathLike], client: Any =
                          "traceback": None, "wall_time": None} for u in b]}
                 if res["worker"] is not None:
                     compiles[res["worker"]] = max(compiles.get(res["worker"], 0), res["compiles"])
+                rows = []
                 for r in res["rows"]:
                     row = _unit_row(by_id[r["run_id"]])
                     row.update(r)
                     row["worker"] = res["worker"]
-                    buffer.append(row)
+                    rows.append(row)
                     counts[row["status"]] += 1
-                    executed += 1
-                    bar.update(1)
-                    bar.set_postfix(done=counts["ok"], failed=counts["failed"] + counts["lost"],
-                                    remaining=len(units) - bar.n, refresh=False)
-                    if callback is not None:
-                        callback(row)
+                buffer.extend(rows)             # kept even if a callback stops the sweep
+                executed += len(rows)
+                bar.set_postfix(done=counts["ok"], failed=counts["failed"] + counts["lost"],
+                                remaining=len(units) - bar.n - len(rows), refresh=False)
+                bar.update(len(rows))
                 flush()
+                if callback is not None:
+                    for row in rows:
+                        callback(row)
     except BaseException:
         interrupted = True
         raise

@@ -20,6 +20,7 @@ result: ``traceback``, ``wall_time``, ``worker``.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import logging
@@ -205,6 +206,8 @@ class ResultStore:
                 p.unlink()
             except OSError:                   # pragma: no cover - best effort
                 logger.warning("could not remove %s", p)
+        with contextlib.suppress(OSError):
+            self.parts.rmdir()                # only if empty
         return self.results_path
 
 
