@@ -62,7 +62,7 @@ test: all
 
 # GC stress: ASan/UBSan build that collects at every safe point
 stress:
-	$(MAKE) SANITIZE=1 CFLAGS=-DBVM_GC_STRESS BUILD=build-stress SUFFIX=-stress test
+	GC_STRESS=1 $(MAKE) SANITIZE=1 CFLAGS=-DBVM_GC_STRESS BUILD=build-stress SUFFIX=-stress test
 
 clean:
 	rm -rf build build-san build-stress libbvm.a $(TOOLS)/bvmrun $(TOOLS)/bvmrun-san $(TOOLS)/bvmrun-stress $(TOOLS)/fuzz_module

@@ -9,7 +9,6 @@ from typing import Any, Dict, List
 
 import pytest
 
-import pybuzz
 from pybuzz.sweep import SweepConfigError, from_dict, sweep
 from pybuzz.sweep.experiments import TRACE_ENV
 from pybuzz.sweep.report import read_results
@@ -190,7 +189,6 @@ def test_a_killed_worker_does_not_lose_or_duplicate_runs(tmp_path: Path,
     assert all(r["status"] == "ok" for r in rows)
     # every run executed at least once (some twice: the killed worker's batch)
     assert len(set(traced(trace))) == 24
-    print("executions", len(traced(trace)))
 
 
 def test_pybuzz_sweep_is_the_function_and_the_package_is_callable(tmp_path: Path) -> None:

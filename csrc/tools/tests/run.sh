@@ -14,6 +14,12 @@ trap 'rm -rf "$TMP"' EXIT
 fail=0; n=0
 for src in "$HERE"/scripts/*.bzz; do
   name=$(basename "$src" .bzz)
+  # Identifiers of run-time strings (and so table order) depend on whether a dead
+  # string was collected before its text is made again: scripts that pin them
+  # are meaningful only with the normal collection schedule, not under GC stress.
+  if [ "${GC_STRESS:-0}" = 1 ] && grep -q '^# gc-schedule-dependent' "$src"; then
+    echo "(not under GC stress: $name)"; continue
+  fi
   n=$((n+1))
   if ! python3 -c "import sys; sys.path.insert(0, '$ROOT/src')
 from pybuzz.compiler import compile_file

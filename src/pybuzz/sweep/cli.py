@@ -111,7 +111,8 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     except (SweepConfigError, RuntimeError, OSError, ValueError) as exc:
         err.write(f"pybuzz sweep: {exc}\n")
         return 2 if isinstance(exc, SweepConfigError) else 1
-    out.write(f"{res.total} runs ({res.skipped} already done, {res.executed} run now on "
-              f"{res.backend}): {res.ok} ok, {res.failed} failed, {res.lost} lost in "
+    where = f" on {res.backend}" if res.executed else ""
+    out.write(f"{res.total} runs ({res.skipped} already done, {res.executed} run now{where}): "
+              f"{res.ok} ok, {res.failed} failed, {res.lost} lost in "
               f"{res.wall_time:.1f} s -> {res.results_path}\n")
     return 0

@@ -28,7 +28,7 @@ import math
 import os
 import uuid
 from pathlib import Path
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence
 
 __all__ = ["ResultStore", "INFO_COLUMNS", "KEY_COLUMNS", "have_parquet"]
 
