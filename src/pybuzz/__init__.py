@@ -28,7 +28,7 @@ _LAZY = {
     "GroundStation": ("pybuzz.groundstation", "GroundStation"),
     "compile_source": ("pybuzz.compiler", "compile_source"),
     "compile_file": ("pybuzz.compiler", "compile_file"),
-    "sweep": ("pybuzz.sweep", "sweep"),
+    "sweep": ("pybuzz.sweep", "_self"),  # the package; calling it runs pybuzz.sweep.sweep()
 }
 
 

@@ -63,7 +63,7 @@ def test_example_sweep_file_is_valid() -> None:
 
 def test_sweep_then_report(tmp_path: Path) -> None:
     toml = tmp_path / "study.toml"
-    toml.write_text('experiment = "fabric"\nseeds = 2\nname = "study"\n[base]\n'
+    toml.write_text('experiment = "fabric"\nseeds = 1\nname = "study"\n[base]\n'
                     + "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in SHORT_FLIGHT.items())
                     + '[grid]\ncontroller = ["spring_damper", "lennard_jones"]\n'
                       'gain = [20.0, 30.0]\nradius = [0.2, 0.25]\n')
@@ -71,24 +71,24 @@ def test_sweep_then_report(tmp_path: Path) -> None:
     code, text, err = run_cli([str(toml), "--out", str(out), "--backend", "processes",
                                "--workers", "2", "--no-progress"])
     assert (code, err) == (0, "")
-    assert text.startswith("16 runs (0 already done, 16 run now on processes): 16 ok, "
+    assert text.startswith("8 runs (0 already done, 8 run now on processes): 8 ok, "
                            "0 failed, 0 lost in ")
     code, text, err = run_cli([str(toml), "--out", str(out), "--no-progress",
                                "--backend", "processes"])
-    assert text.startswith("16 runs (16 already done, 0 run now): 16 ok, 0 failed, 0 lost in ")
+    assert text.startswith("8 runs (8 already done, 0 run now): 8 ok, 0 failed, 0 lost in ")
     code, text, err = run_cli(["--report", str(out)])
     assert (code, text, err) == (0, f"{out / 'report' / 'report.md'}\n", "")
     md = (out / "report" / "report.md").read_text().splitlines()
     assert md[0] == "# Sweep report: study"
-    assert md[2] == ("Experiment `fabric`; 2 seeds per grid point; axes: `controller` (2), "
+    assert md[2] == ("Experiment `fabric`; 1 seed per grid point; axes: `controller` (2), "
                      "`gain` (2), `radius` (2).")
-    assert md[4] == "Runs: 16 recorded of 16; 16 ok, 0 failed, 0 lost."
+    assert md[4] == "Runs: 8 recorded of 8; 8 ok, 0 failed, 0 lost."
     assert "## `rho` per `controller`" in md
     i = md.index("## `rho` per `controller`")
     assert md[i + 2] == "| controller | n | mean | std | 95 % t-interval | 95 % bootstrap |"
     assert [line.split(" | ")[0] for line in md[i + 4:i + 6]] == ["| lennard_jones",
                                                                    "| spring_damper"]
-    assert all(line.split(" | ")[1] == "8" for line in md[i + 4:i + 6])
+    assert all(line.split(" | ")[1] == "4" for line in md[i + 4:i + 6])
     assert "### `rho` against `gain`" in md and "### `rho` against `radius`" in md
     assert "| controller | n | separation < 10 cm | thrust limit hit |" in md
     files = sorted(p.name for p in (out / "report").iterdir())

@@ -206,3 +206,54 @@ def test_out_dir_of_another_experiment_is_refused(tmp_path: Path) -> None:
     with pytest.raises(SweepConfigError) as ei:
         sweep(cfg, out=tmp_path / "r", backend="inprocess", progress=False)
     assert str(ei.value) == f"{tmp_path / 'r'} holds results of experiment 'toy', not 'fabric'"
+
+
+def test_process_pool_survives_a_dead_worker(tmp_path: Path) -> None:
+    marker = tmp_path / "crashed"
+    cfg = {"experiment": "toy", "seeds": 6, "grid": {"crash": [str(marker)], "a": [1.0, 3.0]}}
+    res = sweep(cfg, out=tmp_path / "r", backend="processes", workers=2, batch_size=2,
+                progress=False)
+    assert marker.exists()                      # a worker process did die
+    assert (res.total, res.ok, res.failed, res.lost) == (12, 12, 0, 0)
+    _, rows = read_results(tmp_path / "r")
+    assert len({r["run_id"] for r in rows}) == 12
+
+
+def test_runs_of_a_worker_that_always_dies_are_lost_then_retried(tmp_path: Path) -> None:
+    cfg = {"experiment": "toy", "seeds": [1, 2], "grid": {"crash": ["always"]}}
+    res = sweep(cfg, out=tmp_path / "r", backend="processes", workers=1, batch_size=2,
+                batch_retries=1, progress=False)
+    assert (res.total, res.ok, res.lost) == (2, 0, 2)
+    _, rows = read_results(tmp_path / "r")
+    assert {r["error"] for r in rows} == {
+        "worker lost: BrokenProcessPool: A process in the process pool was terminated "
+        "abruptly while the future was running or pending."}
+    again = sweep(cfg, out=tmp_path / "r", backend="processes", workers=1, batch_size=2,
+                  batch_retries=0, progress=False)
+    assert (again.skipped, again.executed, again.lost) == (0, 2, 2)
+
+
+def test_large_sweeps_are_batched(tmp_path: Path) -> None:
+    from pybuzz.sweep.runner import _auto_batch
+
+    assert [_auto_batch(n, 2) for n in (0, 1, 16, 17, 200, 10_000)] == [1, 1, 1, 2, 13, 64]
+    res = sweep(toy(seeds=500), out=tmp_path / "r", backend="processes", workers=2,
+                progress=False)
+    assert (res.total, res.ok, res.batch_size) == (2000, 2000, 64)
+    _, rows = read_results(tmp_path / "r")
+    assert len(rows) == 2000
+
+
+def test_a_changed_grid_reuses_the_finished_runs(tmp_path: Path) -> None:
+    first = sweep(toy(seeds=2, a=[1.0, 2.0]), out=tmp_path / "r", backend="inprocess",
+                  progress=False)
+    assert first.executed == 4
+    grown = sweep(toy(seeds=3, a=[2.0, 3.0]), out=tmp_path / "r", backend="inprocess",
+                  progress=False)
+    # a=2.0 with the first 2 seeds is already there
+    assert (grown.total, grown.skipped, grown.executed) == (6, 2, 4)
+    _, rows = read_results(tmp_path / "r")
+    assert sorted((r["a"], r["seed_index"]) for r in rows) == [
+        (2.0, 0), (2.0, 1), (2.0, 2), (3.0, 0), (3.0, 1), (3.0, 2)]
+    _, every = read_results(tmp_path / "r", current_only=False)
+    assert len(every) == 8                    # the a=1.0 runs are kept on disk

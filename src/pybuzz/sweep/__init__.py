@@ -15,8 +15,9 @@
 dask, pandas and pyarrow are optional (``pip install 'pybuzz[dist]'``):
 without them the sweep runs on a process pool and writes CSV.
 
-The package itself is callable (``pybuzz.sweep(...)`` is :func:`sweep`
-whether ``pybuzz.sweep`` resolves to this module or to the function).
+``pybuzz.sweep`` is this package, and the package is callable:
+``pybuzz.sweep(config, client=None, out=...)`` calls :func:`sweep`, while
+``pybuzz.sweep.load``, ``import pybuzz.sweep as sw`` etc. work as usual.
 """
 from __future__ import annotations
 
@@ -40,8 +41,12 @@ def write_report(directory: Any, **kwargs: Any) -> Any:
 
 
 class _CallableModule(types.ModuleType):
+    """The package's type: calling the package calls :func:`sweep`."""
+
     def __call__(self, *args: Any, **kwargs: Any) -> SweepResult:
         return sweep(*args, **kwargs)
 
 
 sys.modules[__name__].__class__ = _CallableModule
+#: the package itself (``pybuzz._LAZY["sweep"]`` resolves to it)
+_self = sys.modules[__name__]

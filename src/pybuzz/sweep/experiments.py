@@ -139,6 +139,9 @@ class ToyConfig:
     busy: float = 0.0
     #: the run raises for seeds divisible by ``fail_mod`` (0: never)
     fail_mod: int = 0
+    #: worker death: if this file does not exist the run creates it and kills
+    #: its process (once: a worker lost mid-run); "always" kills it every time
+    crash: str = ""
 
     def __post_init__(self) -> None:
         if self.mode not in ("sum", "max"):
@@ -162,6 +165,11 @@ def run_toy(config: ToyConfig, seed: int) -> ToyResult:
     if trace:
         with open(trace, "a") as f:
             f.write(f"{config.a!r} {config.b} {config.mode} {seed}\n")
+    if config.crash == "always" or (config.crash and not os.path.exists(config.crash)):
+        if config.crash != "always":
+            with open(config.crash, "w") as f:
+                f.write(f"{os.getpid()}\n")
+        os._exit(70)
     if config.sleep > 0:
         time.sleep(config.sleep)
     if config.busy > 0:

@@ -10,7 +10,8 @@ From ``DIR/sweep.json`` and the results file it writes into ``DIR/report/``:
 * ``metric_by_group.png`` -- the metric per group with its interval;
 * ``metric_vs_<axis>.png`` -- the metric against each numeric axis, one line
   per group, t-intervals as error bars;
-* ``heatmap_<x>_<y>[_<group>].png`` -- the mean metric over two swept axes;
+* ``heatmap_<x>_<y>[_<group>].png`` -- the mean metric over two swept axes
+  (per group; with a single other axis, the groups against it);
 * ``violations.png`` and ``min_separation.png`` (fabric) -- violation rates
   per group and the distribution of the closest approach.
 
@@ -35,8 +36,11 @@ __all__ = ["read_results", "t_interval", "bootstrap_interval", "write_report", "
 logger = logging.getLogger(__name__)
 
 
-def read_results(directory: Any) -> Tuple[Dict[str, Any], List[Dict[str, Any]]]:
-    """``(sweep.json contents, rows)`` of a results directory."""
+def read_results(directory: Any, current_only: bool = True
+                 ) -> Tuple[Dict[str, Any], List[Dict[str, Any]]]:
+    """``(sweep.json contents, rows)`` of a results directory; with
+    ``current_only`` only the runs of the sweep in ``sweep.json`` (a directory
+    reused with a changed grid also holds the runs of the older grid)."""
     d = Path(directory)
     meta_path = d / "sweep.json"
     if not meta_path.exists():
@@ -57,6 +61,18 @@ def read_results(directory: Any) -> Tuple[Dict[str, Any], List[Dict[str, Any]]]:
             else:
                 rows = store.rows()
             break
+    if current_only and rows:
+        from .config import SweepConfigError, from_dict
+
+        try:
+            cfg = from_dict({"experiment": meta["experiment"], "name": meta.get("name", "sweep"),
+                             "seeds": meta["seeds"], "base": meta.get("base", {}),
+                             "grid": meta.get("grid", {})})
+        except (SweepConfigError, KeyError) as exc:
+            logger.warning("%s: cannot expand sweep.json (%s): reporting every run", d, exc)
+        else:
+            ids = {u.run_id for u in cfg.units()}
+            rows = [r for r in rows if r["run_id"] in ids]
     return meta, rows
 
 
@@ -149,8 +165,8 @@ def write_report(directory: Any, plots: bool = True) -> Path:
     failed = [r for r in rows if r.get("status") != "ok"]
     expected = len(meta.get("seeds", [])) * int(np.prod([len(v) for v in grid.values()]) if grid else 1)
     md: List[str] = [f"# Sweep report: {meta.get('name', d.name)}", "",
-                     f"Experiment `{meta['experiment']}`; {len(meta.get('seeds', []))} seeds per "
-                     f"grid point; axes: " + (", ".join(f"`{a}` ({len(grid[a])})" for a in axes)
+                     f"Experiment `{meta['experiment']}`; {len(meta.get('seeds', []))} "
+                     f"seed{'' if len(meta.get('seeds', [])) == 1 else 's'} per grid point; axes: " + (", ".join(f"`{a}` ({len(grid[a])})" for a in axes)
                                               or "none") + ".", "",
                      f"Runs: {len(rows)} recorded of {expected}; {len(ok)} ok, "
                      f"{sum(r.get('status') == 'failed' for r in rows)} failed, "
@@ -221,37 +237,43 @@ def write_report(directory: Any, plots: bool = True) -> Path:
     numeric_axes = [a for a in others if len(grid[a]) > 1]
     pairs = [(numeric_axes[i], numeric_axes[j]) for i in range(len(numeric_axes))
              for j in range(i + 1, len(numeric_axes))][:3]
+    # one other axis only: the groups against it
+    maps: List[Tuple[str, str, List[Any]]] = [(xa, ya, groups) for xa, ya in pairs]
+    if not pairs and group is not None and len(numeric_axes) == 1:
+        maps = [(numeric_axes[0], group, [None])]
     if plt is not None:
-        for xa, ya in pairs:
-            for g in groups:
+        for xa, ya, split in maps:
+            for g in split:
                 xv, yv = grid[xa], grid[ya]
                 z = np.full((len(yv), len(xv)), math.nan)
                 for i, y in enumerate(yv):
                     for j, xx in enumerate(xv):
-                        sel = [r for r in ok if (group is None or r.get(group) == g)
+                        sel = [r for r in ok if (g is None or r.get(group) == g)
                                and r.get(xa) == xx and r.get(ya) == y]
                         v = _values(sel, metric)
                         if np.isfinite(v).any():
                             z[i, j] = float(np.nanmean(v))
                 fig, ax = plt.subplots(figsize=(5, 4))
                 im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+                lo_z, hi_z = (np.nanmin(z), np.nanmax(z)) if np.isfinite(z).any() else (0, 1)
                 ax.set_xticks(range(len(xv)), [str(v) for v in xv])
                 ax.set_yticks(range(len(yv)), [str(v) for v in yv])
                 for i in range(len(yv)):
                     for j in range(len(xv)):
                         if math.isfinite(z[i, j]):
+                            bright = (z[i, j] - lo_z) > 0.6 * (hi_z - lo_z)
                             ax.text(j, i, f"{z[i, j]:.2f}", ha="center", va="center",
-                                    color="w", fontsize=8)
+                                    color="k" if bright else "w", fontsize=8)
                 ax.set_xlabel(xa)
                 ax.set_ylabel(ya)
-                ax.set_title(f"mean {metric}" + (f" ({group} = {g})" if group else ""))
+                ax.set_title(f"mean {metric}" + (f" ({group} = {g})" if g is not None else ""))
                 fig.colorbar(im, ax=ax)
                 fig.tight_layout()
-                name = f"heatmap_{xa}_{ya}" + (f"_{g}" if group else "") + ".png"
+                name = f"heatmap_{xa}_{ya}" + (f"_{g}" if g is not None else "") + ".png"
                 fig.savefig(rdir / name, dpi=110)
                 plt.close(fig)
                 images.append((f"mean {metric} over {xa} x {ya}"
-                               + (f", {group} = {g}" if group else ""), name))
+                               + (f", {group} = {g}" if g is not None else ""), name))
 
     # ---- violations
     if exp.violations:

@@ -25,6 +25,7 @@ the file's path, size and modification time).
 """
 from __future__ import annotations
 
+import asyncio
 import collections
 import concurrent.futures as cf
 import contextlib
@@ -194,8 +195,18 @@ class _PoolBackend(_Backend):
         self._ready: Deque[cf.Future] = collections.deque()
         self._pool_of: Dict[cf.Future, cf.ProcessPoolExecutor] = {}
 
+    def _restart(self) -> None:
+        logger.warning("a worker process died: restarting the pool")
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        self.pool = cf.ProcessPoolExecutor(max_workers=self.slots)
+
     def submit(self, experiment: str, payload: Sequence[Payload]) -> cf.Future:
-        f = self.pool.submit(run_batch, experiment, list(payload))
+        try:
+            f = self.pool.submit(run_batch, experiment, list(payload))
+        except cf.process.BrokenProcessPool:
+            # broken since the last result: its futures fail (and are retried) later
+            self._restart()
+            f = self.pool.submit(run_batch, experiment, list(payload))
         self._inflight.add(f)
         self._pool_of[f] = self.pool
         return f
@@ -211,9 +222,7 @@ class _PoolBackend(_Backend):
     def recover(self, future: Any, exc: BaseException) -> None:
         pool = self._pool_of.pop(future, None)
         if isinstance(exc, cf.process.BrokenProcessPool) and pool is self.pool:
-            logger.warning("a worker process died: restarting the pool")
-            self.pool.shutdown(wait=False, cancel_futures=True)
-            self.pool = cf.ProcessPoolExecutor(max_workers=self.slots)
+            self._restart()
 
     def cancel(self) -> None:
         for f in self._inflight:
@@ -459,7 +468,7 @@ def sweep(config: Union[SweepConfig, Mapping[str, Any], PathLike], client: Any =
                 b, attempt = inflight.pop(fut)
                 try:
                     res = fut.result()
-                except Exception as exc:
+                except (Exception, asyncio.CancelledError) as exc:   # worker / scheduler loss
                     be.recover(fut, exc)
                     if attempt < batch_retries:
                         logger.warning("batch of %d runs failed (%s: %s): resubmitting",
