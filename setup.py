@@ -54,6 +54,7 @@ setup(
     # the top-level buzz_scripts/ directory is installed as pybuzz/buzz_scripts/
     packages=[*find_packages("src"), "pybuzz.buzz_scripts"],
     package_dir={"": "src", "pybuzz.buzz_scripts": "buzz_scripts"},
+    include_package_data=False,
     package_data={
         "pybuzz": ["py.typed", "stdlib/*.bzz", "*.pyi", "*.pyx", "*.pxd", "hub/*.pyx", "hub/*.h"],
         "pybuzz.buzz_scripts": ["*.bzz"],

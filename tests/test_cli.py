@@ -174,7 +174,8 @@ def test_main_in_process(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert cli.main(["compile", str(src)]) == 0
     assert (tmp_path / "p.bo").exists()
     assert [c.__name__ for c in cli.COMMANDS] == ["_add_compile", "_add_run", "_add_disasm", "_add_swarm",
-                                                 "_add_fly", "_add_emulate", "_add_experiment"]
+                                                 "_add_fly", "_add_emulate", "_add_experiment",
+                                                 "_add_sweep"]
 
 
 def test_example_hello_runs() -> None:

@@ -183,6 +183,12 @@ def _add_experiment(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") 
     add_parser(sub)
 
 
+def _add_sweep(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    from .sweep.cli import add_parser
+
+    add_parser(sub)
+
+
 def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
     from .links.cli_emulate import add_parser
 
@@ -191,7 +197,7 @@ def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
 COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm, _add_fly,
-                               _add_emulate, _add_experiment]
+                               _add_emulate, _add_experiment, _add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -257,3 +257,19 @@ def test_a_changed_grid_reuses_the_finished_runs(tmp_path: Path) -> None:
         (2.0, 0), (2.0, 1), (2.0, 2), (3.0, 0), (3.0, 1), (3.0, 2)]
     _, every = read_results(tmp_path / "r", current_only=False)
     assert len(every) == 8                    # the a=1.0 runs are kept on disk
+
+
+def test_pool_backend_restarts_a_broken_pool_on_submit() -> None:
+    import concurrent.futures as cf
+    from pybuzz.sweep.runner import _PoolBackend
+
+    be = _PoolBackend(1)
+    try:
+        dead = be.submit("toy", [("x", (("crash", "always"),), 1)])
+        with pytest.raises(cf.process.BrokenProcessPool):
+            dead.result(timeout=30)
+        # the pool is broken and nobody has called recover(): submit restarts it
+        ok = be.submit("toy", [("y", (("a", 2.0),), 1)])
+        assert [r["status"] for r in ok.result(timeout=30)["rows"]] == ["ok"]
+    finally:
+        be.close()
