@@ -167,13 +167,15 @@ static int n_foreach(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_v
   return rc;
 }
 
-static int n_map(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
-                 bvm_value *ret) {
+/* map(t, f) and filter(t, f): a new table built from f(key, value) over a
+ * snapshot of t; map keeps each non-nil result, filter each value whose
+ * result is truthy.  Closures are stored as they are (no rebinding). */
+static int build_from_callback(bvm_vm *vm, int argc, const bvm_value *argv, bvm_value *ret,
+                               int filter) {
   int rc;
   uint32_t i;
   snapshot s;
   bvm_value extra[3];
-  (void)ud; (void)self;
   if ((rc = iter_args(vm, argc, argv, 2)) != BVM_OK) return rc;
   extra[0] = argv[0];
   extra[1] = argv[1];
@@ -187,8 +189,8 @@ static int n_map(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value
     a[1] = snap_val(&s, i);
     rc = bvm_call(vm, s.buf[1], 2, a, &r);
     if (rc != BVM_OK) break;
-    if (bvm_typeof(r) != BVM_TNIL) {
-      rc = bvm_table_put_raw(vm, s.buf[2], a[0], r);
+    if (filter ? bvm_truthy(r) : bvm_typeof(r) != BVM_TNIL) {
+      rc = bvm_table_put_raw(vm, s.buf[2], a[0], filter ? a[1] : r);
       if (rc != BVM_OK) break;
     }
   }
@@ -198,35 +200,16 @@ static int n_map(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value
   return rc;
 }
 
+static int n_map(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
+                 bvm_value *ret) {
+  (void)ud; (void)self;
+  return build_from_callback(vm, argc, argv, ret, 0);
+}
+
 static int n_filter(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                     bvm_value *ret) {
-  int rc;
-  uint32_t i;
-  snapshot s;
-  bvm_value extra[3];
   (void)ud; (void)self;
-  if ((rc = iter_args(vm, argc, argv, 2)) != BVM_OK) return rc;
-  extra[0] = argv[0];
-  extra[1] = argv[1];
-  extra[2] = bvm_table_new(vm);
-  if (bvm_typeof(extra[2]) != BVM_TTABLE) return BVM_ERR_MEMORY;
-  if ((rc = snap_take(vm, &s, extra[0], extra, 3)) != BVM_OK) return rc;
-  for (i = 0; i < s.n; i++) {
-    bvm_value a[2];
-    bvm_value r = bvm_nil();
-    a[0] = snap_key(&s, i);
-    a[1] = snap_val(&s, i);
-    rc = bvm_call(vm, s.buf[1], 2, a, &r);
-    if (rc != BVM_OK) break;
-    if (bvm_truthy(r)) {
-      rc = bvm_table_put_raw(vm, s.buf[2], a[0], a[1]);
-      if (rc != BVM_OK) break;
-    }
-  }
-  *ret = s.buf[2];
-  snap_free(vm, &s);
-  if (rc != BVM_OK) *ret = bvm_nil();
-  return rc;
+  return build_from_callback(vm, argc, argv, ret, 1);
 }
 
 static int n_reduce(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,

@@ -127,26 +127,28 @@ static int n_atan(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_valu
   return BVM_OK;
 }
 
-static int n_min(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
-                 bvm_value *ret) {
+/* math.min (sign 1) and math.max (sign -1): one of the two argument values,
+ * chosen with the three-way comparison, ties going to the first; a nil
+ * argument is ignored (nil only when both are nil). */
+static int min_max(bvm_vm *vm, int argc, const bvm_value *argv, bvm_value *ret, int sign) {
   int rc;
-  (void)ud; (void)self;
   if ((rc = lib_argc_exact(vm, argc, 2)) != BVM_OK) return rc;
   if (bvm_typeof(argv[0]) == BVM_TNIL) *ret = argv[1];
   else if (bvm_typeof(argv[1]) == BVM_TNIL) *ret = argv[0];
-  else *ret = bvm_compare(vm, argv[0], argv[1]) <= 0 ? argv[0] : argv[1];
+  else *ret = sign * bvm_compare(vm, argv[0], argv[1]) <= 0 ? argv[0] : argv[1];
   return BVM_OK;
+}
+
+static int n_min(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
+                 bvm_value *ret) {
+  (void)ud; (void)self;
+  return min_max(vm, argc, argv, ret, 1);
 }
 
 static int n_max(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                  bvm_value *ret) {
-  int rc;
   (void)ud; (void)self;
-  if ((rc = lib_argc_exact(vm, argc, 2)) != BVM_OK) return rc;
-  if (bvm_typeof(argv[0]) == BVM_TNIL) *ret = argv[1];
-  else if (bvm_typeof(argv[1]) == BVM_TNIL) *ret = argv[0];
-  else *ret = bvm_compare(vm, argv[0], argv[1]) >= 0 ? argv[0] : argv[1];
-  return BVM_OK;
+  return min_max(vm, argc, argv, ret, -1);
 }
 
 typedef struct {

@@ -176,32 +176,31 @@ static int sw_others(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_v
   return make_swarm_table(vm, st, id2, ret);
 }
 
-static int sw_join(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
-                   bvm_value *ret) {
+/* s.join() / s.leave(): membership := member, then queue JOIN or LEAVE. */
+static int join_or_leave(bvm_vm *vm, bvm_value self, int argc, uint8_t member) {
   int rc;
   sw_swarm *s;
   SW_STATE_OR_FAIL(st);
+  if ((rc = sw_argc(vm, argc, 0)) != BVM_OK) return rc;
+  if ((s = swarm_of(vm, st, self)) == NULL) return unknown_swarm(vm);
+  s->member = member;
+  return sw_out_joinleave(vm, member ? SW_MSG_JOIN : SW_MSG_LEAVE, s->id);
+}
+
+static int sw_join(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
+                   bvm_value *ret) {
   (void)ud;
   (void)argv;
   (void)ret;
-  if ((rc = sw_argc(vm, argc, 0)) != BVM_OK) return rc;
-  if ((s = swarm_of(vm, st, self)) == NULL) return unknown_swarm(vm);
-  s->member = 1;
-  return sw_out_joinleave(vm, SW_MSG_JOIN, s->id);
+  return join_or_leave(vm, self, argc, 1);
 }
 
 static int sw_leave(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                     bvm_value *ret) {
-  int rc;
-  sw_swarm *s;
-  SW_STATE_OR_FAIL(st);
   (void)ud;
   (void)argv;
   (void)ret;
-  if ((rc = sw_argc(vm, argc, 0)) != BVM_OK) return rc;
-  if ((s = swarm_of(vm, st, self)) == NULL) return unknown_swarm(vm);
-  s->member = 0;
-  return sw_out_joinleave(vm, SW_MSG_LEAVE, s->id);
+  return join_or_leave(vm, self, argc, 0);
 }
 
 static int sw_in(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,

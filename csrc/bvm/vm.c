@@ -349,6 +349,21 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
 #define LIMIT_RETRY() \
   (vm->err_code == BVM_ERR_MEMORY && vm->mem_limit != 0 && !vm->in_gc && \
    (SAVE(), bvmE_forget(vm), bvmG_collect(vm), 1))
+/* t[k] = v for TPUT/TLIT (t a table, k a valid key, v on top of the stack): a
+ * closure is stored bound to t (3.8); an allocation refused by the memory cap
+ * is retried once after a full collection. */
+#define TABLE_STORE(t, k, v)                                                          \
+  do {                                                                                \
+    if (bvmV_isclosure(v)) {                                                          \
+      rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);                                \
+      if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v); \
+      if (rc != BVM_OK) goto error;                                                   \
+      sp[-1] = v;                                                                     \
+    }                                                                                 \
+    rc = bvmH_set(vm, bvmH_of(t), k, v);                                              \
+    if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmH_set(vm, bvmH_of(t), k, v);           \
+    if (rc != BVM_OK) goto error;                                                     \
+  } while (0)
 #define RAISE(...)                    \
   do {                                \
     rc = bvmE_raise(vm, __VA_ARGS__); \
@@ -659,15 +674,7 @@ redispatch:
     }
     if (BVM_UNLIKELY(!bvmV_istable(t))) goto err_table3;
     if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
-    if (bvmV_isclosure(v)) {
-      rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
-      if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
-      if (rc != BVM_OK) goto error;
-      sp[-1] = v;
-    }
-    rc = bvmH_set(vm, bvmH_of(t), k, v);
-    if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmH_set(vm, bvmH_of(t), k, v);
-    if (rc != BVM_OK) goto error;
+    TABLE_STORE(t, k, v);
     sp -= 3;
     NEXT;
   }
@@ -675,15 +682,7 @@ redispatch:
     bvm_value t = sp[-3], k = sp[-2], v = sp[-1];
     if (BVM_UNLIKELY(!bvmV_istable(t))) goto err_table3;
     if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
-    if (bvmV_isclosure(v)) {
-      rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
-      if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmF_bind_for_table(vm, v, bvmH_of(t), &v);
-      if (rc != BVM_OK) goto error;
-      sp[-1] = v;
-    }
-    rc = bvmH_set(vm, bvmH_of(t), k, v);
-    if (rc != BVM_OK && LIMIT_RETRY()) rc = bvmH_set(vm, bvmH_of(t), k, v);
-    if (rc != BVM_OK) goto error;
+    TABLE_STORE(t, k, v);
     sp -= 2;
     NEXT;
   }
