@@ -114,3 +114,30 @@ def test_report_lists_failures(tmp_path: Path) -> None:
                                "| failed | RuntimeError: toy run failed for seed 2 | 1 |",
                                "| failed | RuntimeError: toy run failed for seed 4 | 1 |"]
     assert "## Plots" not in md
+
+
+def test_paired_difference_pairs_by_seed_and_other_axes() -> None:
+    from pybuzz.sweep.report import paired_difference
+    rng = np.random.default_rng(5)
+
+    def rows_with(offset: float) -> list:
+        rows = []
+        for seed in range(30):
+            for gain in (1.0, 2.0):
+                shared = float(rng.normal(0.0, 1.0))     # common random numbers: one seed
+                wiggle = 0.01 if (seed + int(gain)) % 2 else -0.01   # mean exactly 0
+                rows.append({"status": "ok", "seed": seed, "gain": gain, "controller": "a",
+                             "rho": shared + offset})
+                rows.append({"status": "ok", "seed": seed, "gain": gain, "controller": "b",
+                             "rho": shared + wiggle})
+        rows.append({"status": "failed", "seed": 99, "gain": 1.0, "controller": "a", "rho": None})
+        return rows
+
+    p = paired_difference(rows_with(0.1), "rho", "controller", ["gain"])
+    assert p is not None and (p["first"], p["second"], p["n"]) == ("a", "b", 60)
+    assert abs(p["mean"] - 0.1) < 1e-12 and 0.095 < p["t_low"] < 0.1 < p["t_high"] < 0.105
+    assert p["differ"]           # although the arms' own spread (sd 1) hides 0.1 entirely
+    p0 = paired_difference(rows_with(0.0), "rho", "controller", ["gain"])
+    assert abs(p0["mean"]) < 1e-12 and p0["t_low"] < 0 < p0["t_high"] and not p0["differ"]
+    one_arm = [r for r in rows_with(0.0) if r["controller"] == "a"]
+    assert paired_difference(one_arm, "rho", "controller") is None

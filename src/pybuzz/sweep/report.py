@@ -31,7 +31,8 @@ import numpy as np
 from . import experiments as _experiments
 from .store import ResultStore
 
-__all__ = ["read_results", "t_interval", "bootstrap_interval", "write_report", "summarize"]
+__all__ = ["read_results", "t_interval", "bootstrap_interval", "write_report", "summarize",
+           "paired_difference"]
 
 logger = logging.getLogger(__name__)
 
@@ -136,6 +137,33 @@ def summarize(rows: Sequence[Dict[str, Any]], metric: str, group: Optional[str]
     return out
 
 
+def paired_difference(rows: Sequence[Dict[str, Any]], metric: str, group: str,
+                      pair_on: Sequence[str] = ()) -> Optional[Dict[str, Any]]:
+    """``metric`` of the first minus the second value of ``group``, paired.
+
+    Runs are paired when they share the seed and the values of the ``pair_on``
+    axes: the same seed gives both arms the same disturbances (common random
+    numbers), so the paired interval is much tighter than two separate ones.
+    ``None`` unless ``group`` has exactly two values among the ok runs.
+    """
+    ok = [r for r in rows if r.get("status") == "ok"]
+    arms = sorted({r.get(group) for r in ok}, key=repr)
+    if len(arms) != 2:
+        return None
+
+    def key(r: Dict[str, Any]) -> Tuple[Any, ...]:
+        return (r.get("seed"), *(repr(r.get(a)) for a in pair_on))
+
+    by_arm = [{key(r): r.get(metric) for r in ok if r.get(group) == arm} for arm in arms]
+    common = sorted(set(by_arm[0]) & set(by_arm[1]), key=repr)
+    d = np.array([math.nan if by_arm[0][k] is None or by_arm[1][k] is None
+                  else float(by_arm[0][k]) - float(by_arm[1][k]) for k in common], dtype=float)
+    m, lo, hi = t_interval(d)
+    return {"first": arms[0], "second": arms[1], "n": int(np.isfinite(d).sum()), "mean": m,
+            "t_low": lo, "t_high": hi,
+            "differ": bool(math.isfinite(lo) and (lo > 0 or hi < 0))}
+
+
 def _numeric(values: Sequence[Any]) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
@@ -185,6 +213,15 @@ def write_report(directory: Any, plots: bool = True) -> Path:
                   f"[{_fmt(s['t_low'])}, {_fmt(s['t_high'])}] | "
                   f"[{_fmt(s['boot_low'])}, {_fmt(s['boot_high'])}] |")
     md.append("")
+    paired = paired_difference(rows, metric, group, others) if group else None
+    if paired is not None:
+        verdict = ("they differ at 95 %" if paired["differ"] else
+                   "no difference detected at 95 %")
+        md += [f"Paired by seed{' and ' + ', '.join(f'`{a}`' for a in others) if others else ''}: "
+               f"`{metric}`({paired['first']}) − `{metric}`({paired['second']}) = "
+               f"{_fmt(paired['mean'])}, 95 % t-interval "
+               f"[{_fmt(paired['t_low'])}, {_fmt(paired['t_high'])}] over {paired['n']} pairs: "
+               f"{verdict}.", ""]
     if plt is not None and summary:
         fig, ax = plt.subplots(figsize=(5, 3.5))
         xs = np.arange(len(summary))
