@@ -240,3 +240,14 @@ def test_cli_missing_scripts(tmp_path: Path) -> None:
     assert err.getvalue() == (
         f"pybuzz experiment fabric: {tmp_path}/spring_damper.bzz: controller script not found "
         "(set PYBUZZ_SCRIPTS_DIR to the directory of the Buzz scripts)\n")
+
+
+def test_explicit_formation_parameters_override_the_tuning() -> None:
+    from pybuzz.experiments.fabric.flight import controller_globals
+    tuned = controller_globals(FlightConfig())
+    g = controller_globals(FlightConfig(k=0.5, B=0.25, eps=0.75, sigma=0.3))
+    assert (g["k"], g["B"], g["eps"], g["sigma"]) == (0.5, 0.25, 0.75, 0.3)
+    assert {k: v for k, v in g.items() if k not in ("k", "B", "eps", "sigma")} == \
+        {k: v for k, v in tuned.items() if k not in ("k", "B", "eps", "sigma")}
+    with pytest.raises(ValueError, match="B must be a finite number >= 0"):
+        FlightConfig(B=-1.0)

@@ -77,8 +77,8 @@ def test_scalar_grid_value_tuple_fields_and_seed_list() -> None:
     (fabric(seeds=[1, 1]), "seeds: the list has duplicates"),
     (fabric(seeds=[1, -2]), "seeds[1]: expected an integer >= 0, got -2"),
     (fabric(seed=-1), "seed: expected an integer >= 0, got -1"),
-    (fabric(grid={"k": [0.5, 1.0]}),
-     "grid.k: not a field of FlightConfig (experiment 'fabric') (did you mean 'k_alt'?)"),
+    (fabric(grid={"kp": [0.5, 1.0]}),
+     "grid.kp: not a field of FlightConfig (experiment 'fabric') (did you mean 'k'?)"),
     (fabric(grid={"gust": [0.0, 0.1]}),
      "grid.gust: not a field of FlightConfig (experiment 'fabric') (did you mean "
      "'gust_rate' or 'gust_peak'?)"),

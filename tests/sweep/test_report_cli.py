@@ -42,10 +42,10 @@ def test_intervals() -> None:
 def test_cli_usage_and_validation_errors(tmp_path: Path) -> None:
     assert run_cli([]) == (2, "", "pybuzz sweep: a sweep file (or --report DIR) is required\n")
     bad = tmp_path / "bad.toml"
-    bad.write_text('experiment = "fabric"\nseeds = 2\n[grid]\nk = [0.5, 1.0]\n')
+    bad.write_text('experiment = "fabric"\nseeds = 2\n[grid]\nkp = [0.5, 1.0]\n')
     assert run_cli([str(bad)]) == (
-        2, "", f"pybuzz sweep: {bad}: grid.k: not a field of FlightConfig (experiment 'fabric') "
-               "(did you mean 'k_alt'?)\n")
+        2, "", f"pybuzz sweep: {bad}: grid.kp: not a field of FlightConfig (experiment 'fabric') "
+               "(did you mean 'k'?)\n")
     assert not (tmp_path / "bad-results").exists()          # nothing ran
     assert run_cli([str(bad), "--report", str(tmp_path)])[0] == 2
     assert run_cli(["--report", str(tmp_path / "none")]) == (

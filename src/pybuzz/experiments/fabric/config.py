@@ -14,6 +14,7 @@ fabric heavier than the fleet's remaining capacity.
 from __future__ import annotations
 
 import math
+from typing import Optional
 from dataclasses import dataclass, field, replace
 import numpy as np
 
@@ -105,6 +106,13 @@ class FlightConfig:
     #: (m/s/N, see tuning.to_script_units) and the estimator's time constant (s)
     gain: float = 30.0
     tau: float = 1.0
+    #: explicit formation parameters in the scripts' units (see
+    #: tuning.script_globals): spring constant k, damping B, Lennard-Jones
+    #: epsilon and sigma (m).  None (the default) = tuned from the payload.
+    k: Optional[float] = None
+    B: Optional[float] = None
+    eps: Optional[float] = None
+    sigma: Optional[float] = None
     #: altitude hold of the velocity mode: vz = k_alt (h - z) (1/s)
     k_alt: float = 2.0
     #: air around the sheet (the Crazyflies' downwash and the arena's drafts):
@@ -136,6 +144,10 @@ class FlightConfig:
             raise ValueError("the control period must be a whole number of physics steps")
         if self.window <= 0 or self.settle < 0 or self.tail < 0:
             raise ValueError("window must be > 0, settle and tail >= 0")
+        for name in ("k", "B", "eps", "sigma"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0 (or None: tuned)")
 
     # ------------------------------------------------------------ derived values
     @property

@@ -72,6 +72,8 @@ def controller_globals(config: FlightConfig) -> dict[str, float]:
         raise ValueError(f"cannot tune the formation for this fabric: {exc}") from exc
     g = script_globals(tuning, config.spacing, gain=config.gain, tau=config.tau,
                        dt=1.0 / config.control_rate)
+    g.update({name: float(getattr(config, name)) for name in ("k", "B", "eps", "sigma")
+              if getattr(config, name) is not None})
     travel = config.speed * (config.duration - config.translation_start)
     g.update({"goal_x": config.start_x + travel + 10.0, "goal_y": config.start_y,
               "speed": config.speed, "slow_radius": 0.2, "w_goal": 1.0,
