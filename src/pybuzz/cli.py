@@ -5,6 +5,11 @@ Sub-commands (more are added by registering a function in :data:`COMMANDS`)::
     pybuzz compile flock.bzz [-o flock.bo] [-I DIR]...   bytecode + debug info
     pybuzz run flock.bzz|flock.bo [-I DIR]...            as upstream's bzzrun
     pybuzz disasm flock.bo|flock.bzz [-I DIR]...         listing with source positions
+    pybuzz swarm SCRIPT --robots N ...                   N emulated robots on a CommHub
+    pybuzz fly SCRIPT --uris URI ...                     Crazyflies / MAVLink vehicles
+    pybuzz emulate crazyflie --count N                   emulated Crazyflies on loopback UDP
+    pybuzz experiment fabric [--out DIR]                 the fabric-transport study, emulated
+    pybuzz sweep FILE.toml [--out DIR] | --report DIR    parameter sweeps on Dask
 
 Exit status: 0 on success, 1 on a compile, bytecode, runtime or I/O error,
 2 on a usage error.
@@ -165,34 +170,24 @@ def _add_disasm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> N
     p.set_defaults(func=cmd_disasm)
 
 
-def _add_swarm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    from .hub.cli import add_parser
+def _subpackage_command(name: str, module: str) -> CommandAdder:
+    """A registrar for a sub-command defined in ``module`` (``add_parser(sub)``),
+    imported only when the parser is built."""
 
-    add_parser(sub)
+    def add(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+        import importlib
 
+        importlib.import_module(module, __package__).add_parser(sub)
 
-def _add_fly(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    from .groundstation.cli_fly import add_parser
-
-    add_parser(sub)
-
-
-def _add_experiment(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    from .experiments.cli import add_parser
-
-    add_parser(sub)
+    add.__name__ = add.__qualname__ = f"_add_{name}"
+    return add
 
 
-def _add_sweep(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    from .sweep.cli import add_parser
-
-    add_parser(sub)
-
-
-def _add_emulate(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
-    from .links.cli_emulate import add_parser
-
-    add_parser(sub)
+_add_swarm = _subpackage_command("swarm", ".hub.cli")
+_add_fly = _subpackage_command("fly", ".groundstation.cli_fly")
+_add_emulate = _subpackage_command("emulate", ".links.cli_emulate")
+_add_experiment = _subpackage_command("experiment", ".experiments.cli")
+_add_sweep = _subpackage_command("sweep", ".sweep.cli")
 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
