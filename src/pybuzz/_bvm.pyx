@@ -897,20 +897,24 @@ cdef class _Handle:
 cdef class _TableBase(_Handle):
     """Implementation of :class:`BuzzTable` (the Mapping mixin is added below)."""
 
-    def __getitem__(self, key):
+    cdef bvm_value _lookup(self, object key, bvm_value *k) except? 0:
+        """The value at ``key`` (its Buzz key in ``*k``); KeyError if absent."""
         cdef BuzzVM vm = self._vm
-        cdef bvm_value t = self._value()
-        cdef bvm_value k, out
+        cdef bvm_value t = self._value()       # first: raises if the VM is closed
+        cdef bvm_value out = bvm_nil()
         try:
-            k = vm._key_from(key)
+            k[0] = vm._key_from(key)
         except TypeError:
             raise KeyError(key) from None
-        out = bvm_nil()
-        if bvm_table_get(vm.vm, t, k, &out) != BVM_OK:
+        if bvm_table_get(vm.vm, t, k[0], &out) != BVM_OK:
             vm._raise_error()
         if bvm_typeof(out) == BVM_TNIL:
             raise KeyError(key)
-        return vm._to_py(out)
+        return out
+
+    def __getitem__(self, key):
+        cdef bvm_value k
+        return self._vm._to_py(self._lookup(key, &k))
 
     def __setitem__(self, key, value):
         cdef BuzzVM vm = self._vm
@@ -930,18 +934,9 @@ cdef class _TableBase(_Handle):
 
     def __delitem__(self, key):
         cdef BuzzVM vm = self._vm
-        cdef bvm_value t = self._value()
-        cdef bvm_value k, out
-        try:
-            k = vm._key_from(key)
-        except TypeError:
-            raise KeyError(key) from None
-        out = bvm_nil()
-        if bvm_table_get(vm.vm, t, k, &out) != BVM_OK:
-            vm._raise_error()
-        if bvm_typeof(out) == BVM_TNIL:
-            raise KeyError(key)
-        if bvm_table_put(vm.vm, t, k, bvm_nil()) != BVM_OK:
+        cdef bvm_value k
+        self._lookup(key, &k)
+        if bvm_table_put(vm.vm, self._value(), k, bvm_nil()) != BVM_OK:
             vm._raise_error()
 
     def __len__(self):
