@@ -133,7 +133,8 @@ bvm_vm *bvm_new_alloc(uint16_t robot_id, bvm_alloc_fn f, void *ud) {
   vm->state_before_error = BVM_STATE_NOCODE;
   vm->err_code = BVM_OK;
   vm->err_offset = -1;
-  vm->allgc = NULL;
+  vm->objs = NULL;
+  vm->nobjs = vm->capobjs = 0;
   vm->gray = NULL;
   vm->strtab = NULL;
   vm->mod = NULL;

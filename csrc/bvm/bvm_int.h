@@ -100,6 +100,9 @@ enum {
 /* Small blocks (<= BVMA_MAX bytes) are recycled through per-VM free lists
  * of size classes BVMA_GRAN bytes apart (mem.c). */
 #define BVMA_GRAN 16u
+/* Entries of the recent-string cache, and the longest string it keeps. */
+#define BVMS_NCACHE 32u
+#define BVMS_CACHE_MAXLEN 24u
 #define BVMA_NCLASS 16u
 #define BVMA_MAX (BVMA_GRAN * BVMA_NCLASS)
 
@@ -137,7 +140,8 @@ struct bvm_vm {
   char err_msg[BVM_ERRMSG_MAX];
 
   /* heap: all objects except strings */
-  bvm_gcobj *allgc;
+  bvm_gcobj **objs;      /* every object except strings (those live in the intern set) */
+  uint32_t nobjs, capobjs;
   bvm_gcobj *gray;
 
   /* string intern set */
@@ -145,6 +149,9 @@ struct bvm_vm {
   uint32_t strtab_mask;  /* size - 1 (power of 2) */
   uint32_t nstrings;
   uint32_t next_str_id;
+  /* recently interned short strings by a cheap hash of their bytes
+   * (string.c), emptied by every sweep */
+  bvm_str *scache[BVMS_NCACHE];
 
   /* loaded module */
   bvm_module *mod;
@@ -200,8 +207,8 @@ void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize);
 /* Return cached free blocks to the allocator: all of them (keep == 0) or
  * as many as needed (largest first) to leave at most keep bytes (mem.c). */
 void bvmA_trim(bvm_vm *vm, size_t keep);
-/* Allocate a collectable object of `size` bytes with type tag tt, linked
- * into vm->allgc.  NULL (error raised) on failure. */
+/* Allocate a collectable object of `size` bytes with type tag tt, listed
+ * in vm->objs.  NULL (error raised) on failure. */
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size);
 
 /* ------------------------------------------------------------ errors */
@@ -264,6 +271,14 @@ static inline uint32_t bvmH_inthash(int32_t i) {
 static inline int32_t bvmH_find(const bvm_table *t, bvm_value k) {
   int32_t i;
   if (t->count == 0) return -1;
+  if (bvmH_issmall(t)) { /* identity of interned strings / of ints: a scan */
+    if (bvmV_isstring(k) || (bvmV_isint(k) && !t->hasfloat)) {
+      for (i = 0; i < (int32_t)t->count; i++)
+        if (t->node[i].key == k) return i;
+      return -1;
+    }
+    return bvmH_find_slow(t, k);
+  }
   if (bvmV_isstring(k)) { /* interned: identity */
     i = t->hidx[bvmS_of(k)->hash & t->hmask];
     while (i >= 0 && t->node[i].key != k) i = t->node[i].hnext;
@@ -286,8 +301,15 @@ static inline bvm_value bvmH_get(const bvm_table *t, bvm_value k) {
 int bvmH_set(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v);
 /* Like bvmH_set, and reports the entry index used (-1 on delete). */
 int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *idx);
-/* Move entry i to the end of its iteration bucket (overwrite semantics). */
-void bvmH_touch(bvm_table *t, int32_t i);
+/* Move entry i to the end of its iteration bucket (overwrite semantics);
+ * returns its index afterwards (entries of a small table move). */
+int32_t bvmH_touch(bvm_table *t, int32_t i);
+/* 1 if entry i is already the last of its iteration bucket. */
+static inline int bvmH_islast(const bvm_table *t, int32_t i) {
+  if (bvmH_issmall(t))
+    return (uint32_t)i + 1u >= t->count || t->node[i + 1].bucket != t->node[i].bucket;
+  return t->u.lists.btail[t->node[i].bucket] == i;
+}
 /* Delete entry i. */
 void bvmH_delnode(bvm_table *t, int32_t i);
 /* Iteration in reference order: first entry index, next entry index, -1 at

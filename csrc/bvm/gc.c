@@ -5,14 +5,18 @@
  * only at safe points of the interpreter (bvmG_check), at the outermost host
  * entries (bvmG_hostcheck: bvm_execute, bvm_call*, bvm_process_in) or by
  * bvm_gc(), never inside an allocation.  Roots: the value stack up to vm->top (it holds
- * every frame's slots and operands), the globals table, host refs, the
- * module string values, the native names, and the extensions' mark
- * callbacks.  Strings are swept through the intern set; permanent strings
+ * every frame's slots and operands), the globals table, host refs and the
+ * extensions' mark callbacks (the module string values and the native
+ * names are permanent strings, never freed).  Strings are swept through the intern set; permanent strings
  * are never freed.
  */
+#include <string.h>
+
 #include "bvm_int.h"
 
 #define GC_MIN_DEBT ((size_t)32 * 1024)
+/* how many objects ahead the sweep prefetches */
+#define SWEEP_AHEAD 8u
 
 static void markobj(bvm_vm *vm, bvm_gcobj *o) {
   if (o->flags & BVMO_MARK) return;
@@ -81,8 +85,7 @@ static void set_threshold(bvm_vm *vm) {
 }
 
 void bvmG_collect(bvm_vm *vm) {
-  uint32_t i;
-  bvm_gcobj **pp;
+  uint32_t i, j;
   if (vm->in_gc) return;
   vm->in_gc = 1;
   vm->gray = NULL;
@@ -90,10 +93,8 @@ void bvmG_collect(bvm_vm *vm) {
   for (i = 0; i < vm->top; i++) bvmG_markvalue(vm, vm->stack[i]);
   if (vm->globals != NULL) markobj(vm, &vm->globals->hdr);
   for (i = 0; i < vm->nrefs; i++) bvmG_markvalue(vm, vm->refs[i]);
-  if (vm->kstr != NULL && vm->mod != NULL) {
-    for (i = 0; i < vm->mod->nstrings; i++) bvmG_markvalue(vm, vm->kstr[i]);
-  }
-  for (i = 0; i < vm->nnatives; i++) vm->natives[i].name->hdr.flags |= BVMO_MARK;
+  /* the module's strings (vm->kstr) and the native names are permanent:
+   * the sweep keeps them unmarked, so they are not visited */
   for (i = 0; i < BVM_EXT__COUNT; i++) {
     if (vm->ext_state[i] != NULL && vm->ext_ops[i].mark != NULL) {
       vm->ext_ops[i].mark(vm, vm->ext_state[i]);
@@ -101,18 +102,19 @@ void bvmG_collect(bvm_vm *vm) {
     }
   }
   propagate(vm);
-  /* sweep */
-  pp = &vm->allgc;
-  while (*pp != NULL) {
-    bvm_gcobj *o = *pp;
+  /* sweep: the object list is an array, so the headers can be fetched
+   * ahead instead of chasing one cold pointer after another */
+  for (i = 0, j = 0; i < vm->nobjs; i++) {
+    bvm_gcobj *o = vm->objs[i];
+    if (i + SWEEP_AHEAD < vm->nobjs) __builtin_prefetch(vm->objs[i + SWEEP_AHEAD], 1);
     if (o->flags & BVMO_MARK) {
       o->flags &= (uint8_t)~BVMO_MARK;
-      pp = &o->gcnext;
+      vm->objs[j++] = o;
     } else {
-      *pp = o->gcnext;
       freeobj(vm, o);
     }
   }
+  vm->nobjs = j;
   bvmS_sweep(vm);
   set_threshold(vm);
   /* keep about two cycles' worth of garbage cached for reuse */
@@ -121,13 +123,11 @@ void bvmG_collect(bvm_vm *vm) {
 }
 
 void bvmG_freeall(bvm_vm *vm) {
-  bvm_gcobj *o = vm->allgc;
-  while (o != NULL) {
-    bvm_gcobj *nx = o->gcnext;
-    freeobj(vm, o);
-    o = nx;
-  }
-  vm->allgc = NULL;
+  uint32_t i;
+  for (i = 0; i < vm->nobjs; i++) freeobj(vm, vm->objs[i]);
+  if (vm->objs != NULL) bvmA_free(vm, vm->objs, sizeof(bvm_gcobj *) * vm->capobjs);
+  vm->objs = NULL;
+  vm->nobjs = vm->capobjs = 0;
   bvmS_freeall(vm);
 }
 

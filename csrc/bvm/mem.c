@@ -41,6 +41,8 @@ static inline void *fl_pop(bvm_vm *vm, unsigned c) {
     UNPOISON(b, (size_t)c * BVMA_GRAN);
     memcpy(&vm->freelist[c], b, sizeof(void *));
     vm->mem_free -= (size_t)c * BVMA_GRAN;
+    /* the next pop reads the next block's link: fetch it now */
+    if (vm->freelist[c] != NULL) __builtin_prefetch(vm->freelist[c], 1);
   }
   return b;
 }
@@ -145,14 +147,27 @@ void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize) {
 }
 
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size) {
-  bvm_gcobj *o = (bvm_gcobj *)bvmA_realloc(vm, NULL, 0, size);
+  bvm_gcobj *o;
+  if (BVM_UNLIKELY(vm->nobjs == vm->capobjs)) { /* the object list grows first */
+    uint32_t cap = vm->capobjs ? 2 * vm->capobjs : 64;
+    bvm_gcobj **no;
+    if (cap < vm->capobjs) {
+      bvmE_raise(vm, BVM_ERR_MEMORY, "too many objects");
+      return NULL;
+    }
+    no = (bvm_gcobj **)bvmA_realloc(vm, vm->objs, sizeof(bvm_gcobj *) * vm->capobjs,
+                                    sizeof(bvm_gcobj *) * cap);
+    if (no == NULL) return NULL;
+    vm->objs = no;
+    vm->capobjs = cap;
+  }
+  o = (bvm_gcobj *)bvmA_realloc(vm, NULL, 0, size);
   if (o == NULL) return NULL;
   o->tt = (uint8_t)tt;
   o->flags = 0;
   o->pad16 = 0;
   o->pad32 = 0;
-  o->gcnext = vm->allgc;
-  vm->allgc = o;
+  vm->objs[vm->nobjs++] = o;
   return o;
 }
 

@@ -40,7 +40,7 @@ typedef struct {
  * Sorting by (rid % 20, first, -seq) reproduces it, where first is the
  * sequence number of the sender's oldest pending message. */
 typedef struct {
-  uint8_t *data;
+  uint32_t off; /* bytes inbuf[off .. off + len) */
   uint32_t len;
   uint16_t rid;
   uint64_t seq;   /* push order */
@@ -57,6 +57,8 @@ typedef struct {
   sw_in *in;
   uint32_t nin, capin;
   uint64_t inseq;
+  uint8_t *inbuf; /* the bytes of the pending messages, back to back */
+  uint32_t inlen, incap;
   int processing;
   uint64_t rejected;
   /* counting filter over the (sid, key) hashes of pending PUT/QUERY
@@ -94,16 +96,14 @@ static void queue_clear(bvm_vm *vm, sw_queue *q) {
 
 static void msg_destroy(bvm_vm *vm, void *p) {
   sw_msgstate *st = (sw_msgstate *)p;
-  uint32_t i, j;
+  uint32_t i;
   for (i = 0; i < SW_MSG__COUNT; i++) {
     queue_clear(vm, &st->q[i]);
     if (st->q[i].v != NULL) bvm_alloc(vm, st->q[i].v, sizeof(sw_out) * st->q[i].cap, 0);
   }
   if (st->list != NULL) bvm_alloc(vm, st->list, sizeof(uint16_t) * st->caplist, 0);
   if (st->listbuf != NULL) bvm_alloc(vm, st->listbuf, st->listcap, 0);
-  for (j = 0; j < st->nin; j++) {
-    if (st->in[j].data != NULL) bvm_alloc(vm, st->in[j].data, st->in[j].len ? st->in[j].len : 1, 0);
-  }
+  if (st->inbuf != NULL) bvm_alloc(vm, st->inbuf, st->incap, 0);
   if (st->in != NULL) bvm_alloc(vm, st->in, sizeof(sw_in) * st->capin, 0);
   if (st->names != NULL) bvm_alloc(vm, st->names, sizeof(bvm_value) * st->capnames, 0);
   if (st->vcnt != NULL) bvm_alloc(vm, st->vcnt, sizeof(uint32_t) * ((size_t)st->vmask + 1), 0);
@@ -410,28 +410,6 @@ int sw_encode(sw_buf *b, bvm_value v) { return encode(b, v, 0); }
 
 /* ------------------------------------------------------------- decoding */
 
-int sw_read_u8(sw_reader *r, uint8_t *x) {
-  if (r->len - r->pos < 1) return 0;
-  *x = r->p[r->pos++];
-  return 1;
-}
-
-int sw_read_u16(sw_reader *r, uint16_t *x) {
-  if (r->len - r->pos < 2) return 0;
-  *x = (uint16_t)(((unsigned)r->p[r->pos] << 8) | r->p[r->pos + 1]);
-  r->pos += 2;
-  return 1;
-}
-
-int sw_read_u32(sw_reader *r, uint32_t *x) {
-  const uint8_t *p;
-  if (r->len - r->pos < 4) return 0;
-  p = r->p + r->pos;
-  *x = ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | (uint32_t)p[3];
-  r->pos += 4;
-  return 1;
-}
-
 static int decode(bvm_vm *vm, sw_reader *r, bvm_value *out, int depth) {
   uint8_t t;
   *out = bvm_nil();
@@ -459,7 +437,7 @@ static int decode(bvm_vm *vm, sw_reader *r, bvm_value *out, int depth) {
       if (r->len - r->pos < len) return 0;
       p = (const char *)(r->p + r->pos);
       if (len > 0 && memchr(p, 0, len) != NULL) return 0;
-      s = bvm_string(vm, p, len);
+      s = sw_string_wire(vm, p, len);
       if (bvm_typeof(s) != BVM_TSTRING) return -1;
       r->pos += len;
       *out = s;
@@ -483,7 +461,7 @@ static int decode(bvm_vm *vm, sw_reader *r, bvm_value *out, int depth) {
         if (kt != BVM_TINT && kt != BVM_TFLOAT && kt != BVM_TSTRING) return 0;
         ok = decode(vm, r, &v, depth + 1);
         if (ok <= 0) return ok;
-        if (bvm_table_put(vm, tab, k, v) != BVM_OK) return -1;
+        if (sw_table_put_wire(vm, tab, k, v) != BVM_OK) return -1;
       }
       *out = tab;
       return 1;
@@ -839,23 +817,37 @@ uint64_t bvm_msg_rejected(const bvm_vm *vm) {
 
 /* ------------------------------------------------------- incoming queue */
 
+/* Append a message's bytes to the pending ones; its offset in *off. */
+static int inbuf_add(bvm_vm *vm, sw_msgstate *st, const uint8_t *msg, uint32_t len, uint32_t *off) {
+  if (len > st->incap - st->inlen) {
+    uint8_t *nb;
+    if (len > UINT32_MAX / 2 - st->inlen) return bvm_raise(vm, BVM_ERR_MEMORY, "queue too long");
+    nb = (uint8_t *)sw_grow(vm, st->inbuf, &st->incap, st->inlen + len, 1);
+    if (nb == NULL) return sw_fail(vm);
+    st->inbuf = nb;
+  }
+  if (len > 0) memcpy(st->inbuf + st->inlen, msg, len);
+  *off = st->inlen;
+  st->inlen += len;
+  return BVM_OK;
+}
+
 int bvm_in_push(bvm_vm *vm, uint16_t sender, const uint8_t *msg, size_t len) {
   sw_msgstate *st = msg_state(vm);
-  uint8_t *copy;
   sw_in *m;
+  uint32_t off;
+  int rc;
   if (st == NULL) return sw_fail(vm);
-  if (len > UINT32_MAX || (msg == NULL && len > 0)) {
+  if (len > UINT32_MAX / 2 || (msg == NULL && len > 0)) {
     st->rejected++;
     return BVM_OK;
   }
   m = (sw_in *)sw_grow(vm, st->in, &st->capin, st->nin + 1, sizeof(sw_in));
   if (m == NULL) return sw_fail(vm);
   st->in = m;
-  copy = (uint8_t *)bvm_alloc(vm, NULL, 0, len > 0 ? len : 1);
-  if (copy == NULL) return BVM_ERR_MEMORY;
-  if (len > 0) memcpy(copy, msg, len);
+  if ((rc = inbuf_add(vm, st, msg, (uint32_t)len, &off)) != BVM_OK) return rc;
   m = &st->in[st->nin++];
-  m->data = copy;
+  m->off = off;
   m->len = (uint32_t)len;
   m->rid = sender;
   m->seq = st->inseq++;
@@ -981,8 +973,9 @@ static int check_runnable(bvm_vm *vm) {
 
 int bvm_process_in(bvm_vm *vm) {
   sw_msgstate *st;
-  uint32_t i, n;
-  int rc = check_runnable(vm);
+  uint32_t i, n, k, cap;
+  uint8_t *buf;
+  int rc2 = BVM_OK, rc = check_runnable(vm);
   if (rc != BVM_OK) return rc;
   st = msg_state(vm);
   if (st == NULL) return sw_fail(vm);
@@ -992,28 +985,46 @@ int bvm_process_in(bvm_vm *vm) {
   sw_gc_check(vm);
   sort_incoming(st);
   n = st->nin;
+  /* the bytes are taken: messages pushed by handlers meanwhile go to a
+   * new buffer, so the ones being decoded never move */
+  buf = st->inbuf;
+  cap = st->incap;
+  st->inbuf = NULL;
+  st->inlen = st->incap = 0;
   st->processing = 1;
   for (i = 0; i < n; i++) {
-    uint8_t *data = st->in[i].data;
-    uint32_t len = st->in[i].len;
-    uint16_t rid = st->in[i].rid;
     if (bvm_get_state(vm) == BVM_STATE_ERROR) {
       rc = sw_fail(vm);
       break;
     }
-    st->in[i].data = NULL; /* taken */
-    rc = handle(vm, rid, data, len);
-    bvm_alloc(vm, data, len > 0 ? len : 1, 0);
+    rc = handle(vm, st->in[i].rid, buf != NULL ? buf + st->in[i].off : (const uint8_t *)"",
+                st->in[i].len);
     if (rc != BVM_OK) {
       i++;
       break;
     }
   }
   st->processing = 0;
+  /* unhandled messages (after an error) keep their bytes, after those
+   * pushed meanwhile in the buffer but before them in the queue */
+  for (k = i; k < n && rc2 == BVM_OK; k++)
+    rc2 = inbuf_add(vm, st, buf != NULL ? buf + st->in[k].off : (const uint8_t *)"",
+                    st->in[k].len, &st->in[k].off);
+  if (rc2 != BVM_OK) { /* out of memory: every pending message is lost */
+    i = st->nin;
+    st->inlen = 0;
+  }
+  if (st->inbuf == NULL) { /* the usual case: keep the buffer for the next step */
+    st->inbuf = buf;
+    st->incap = cap;
+  } else if (buf != NULL) {
+    bvm_alloc(vm, buf, cap, 0);
+  }
   /* drop the handled messages; the rest (and any pushed meanwhile) stay */
   if (i > 0 && i < st->nin) memmove(st->in, st->in + i, sizeof(sw_in) * (st->nin - i));
   st->nin -= i;
   if (rc != BVM_OK) return rc;
+  if (rc2 != BVM_OK) return rc2;
   sw_members_age(vm);
   return BVM_OK;
 }

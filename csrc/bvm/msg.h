@@ -100,9 +100,25 @@ typedef struct {
 } sw_reader;
 /* Decoders: 1 = ok, 0 = malformed (nothing raised), -1 = VM error (raised,
  * e.g. out of memory). */
-int sw_read_u8(sw_reader *r, uint8_t *x);
-int sw_read_u16(sw_reader *r, uint16_t *x);
-int sw_read_u32(sw_reader *r, uint32_t *x);
+static inline int sw_read_u8(sw_reader *r, uint8_t *x) {
+  if (r->len - r->pos < 1) return 0;
+  *x = r->p[r->pos++];
+  return 1;
+}
+static inline int sw_read_u16(sw_reader *r, uint16_t *x) {
+  if (r->len - r->pos < 2) return 0;
+  *x = (uint16_t)(((unsigned)r->p[r->pos] << 8) | r->p[r->pos + 1]);
+  r->pos += 2;
+  return 1;
+}
+static inline int sw_read_u32(sw_reader *r, uint32_t *x) {
+  const uint8_t *p;
+  if (r->len - r->pos < 4) return 0;
+  p = r->p + r->pos;
+  *x = ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | (uint32_t)p[3];
+  r->pos += 4;
+  return 1;
+}
 int sw_decode(bvm_vm *vm, sw_reader *r, bvm_value *out);
 
 /* ------------------------------------------------------- outgoing queue */
@@ -122,6 +138,12 @@ int sw_out_list(bvm_vm *vm, const uint16_t *ids, uint32_t n);
 /* t[k] = v, except that a nil v creates (or keeps) an entry holding nil
  * instead of deleting (swarm_core.c; neighbors.map, B36). */
 int sw_table_put_keepnil(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
+
+/* Decoding (swarm_core.c): a received string (the decoder has checked it
+ * holds no NUL byte), and t[k] = v for a decoded entry (k a valid key;
+ * a closure is bound to t as by bvm_table_put). */
+bvm_value sw_string_wire(bvm_vm *vm, const char *p, size_t len);
+int sw_table_put_wire(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 
 /* Collect if the allocation debt says so and the call comes from the host
  * (no script frame or native active): every live value is rooted then

@@ -382,8 +382,9 @@ static int global_neighbors(bvm_vm *vm, nb_state *st, bvm_value *out) {
   bvm_state s = bvm_get_state(vm);
   if (s == BVM_STATE_ERROR) return sw_fail(vm);
   if (s == BVM_STATE_NOCODE) return bvm_raise(vm, BVM_ERR_STATE, "no code loaded");
-  (void)st;
-  t = bvm_get_global(vm, "neighbors");
+  t = nb_name(vm, &st->n_neighbors, "neighbors");
+  if (bvm_typeof(t) != BVM_TSTRING) return sw_fail(vm);
+  if (bvm_table_get(vm, bvm_globals_table(vm), t, &t) != BVM_OK) return sw_fail(vm);
   if (bvm_typeof(t) != BVM_TTABLE) return sw_expect(vm, t, BVM_TTABLE, "table");
   *out = t;
   return BVM_OK;

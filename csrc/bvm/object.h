@@ -15,8 +15,7 @@
 #define BVMO_PERM 2u  /* strings: permanent (module / runtime / host names) */
 
 typedef struct bvm_gcobj {
-  struct bvm_gcobj *gcnext; /* all objects except strings (those live in the intern set) */
-  uint8_t tt;               /* BVMV_T* tag of the object */
+  uint8_t tt; /* BVMV_T* tag of the object */
   uint8_t flags;
   uint16_t pad16;
   uint32_t pad32;
@@ -36,9 +35,10 @@ typedef struct bvm_str {
 #define bvmS_of(v) ((bvm_str *)bvmV_ptr(v))
 
 /* ----------------------------------------------------------- tables */
-/* An entry.  Free entries have key == BVMV_ABSENT.  Each live entry is in
- * one hash chain (hnext) and in the insertion-order list of its iteration
- * bucket (onext/oprev, reference 3.7). */
+/* An entry.  Free entries have key == BVMV_ABSENT.  In a large table each
+ * live entry is in one hash chain (hnext) and in the insertion-order list
+ * of its iteration bucket (onext/oprev, reference 3.7).  A small table
+ * (see bvm_table) uses only key, val and bucket. */
 typedef struct bvm_tnode {
   bvm_value key;
   bvm_value val;
@@ -49,22 +49,37 @@ typedef struct bvm_tnode {
 } bvm_tnode;
 
 #define BVMH_NBUCKETS 10
+/* Entries a small table holds inline. */
+#define BVMH_SMALL 4
 
+/* A table is small (hidx == NULL) until its fifth entry: its entries live
+ * inline in u.inl, packed in iteration order (bucket, then insertion), and
+ * are found by a linear scan -- one allocation, no index, no lists.  The
+ * fifth insertion makes it large for good: a separate entry array with a
+ * chained hash index (hidx) and the ten bucket lists in u.lists (the
+ * inline entries are no longer used). */
 typedef struct bvm_table {
   bvm_gcobj hdr;
   bvm_gcobj *gclist;    /* gray list */
-  bvm_tnode *node;      /* ncap entries */
-  int32_t *hidx;        /* hmask+1 chain heads, -1 empty */
+  bvm_tnode *node;      /* ncap entries (u.inl when small) */
+  int32_t *hidx;        /* hmask+1 chain heads, -1 empty; NULL: small table */
   uint32_t count;       /* live entries */
-  uint32_t ncap;        /* allocated entries (power of 2 or 0) */
-  uint32_t nused;       /* entries handed out from the top (high-water mark) */
+  uint32_t ncap;        /* allocated entries (power of 2) */
+  uint32_t nused;       /* entries handed out from the top (high-water mark; count when small) */
   uint32_t hmask;
-  int32_t freelist;     /* chain of free entries through hnext */
-  int32_t nannode;      /* the entry whose key is NaN, -1 if none */
+  int32_t freelist;     /* chain of free entries through hnext (large) */
+  int32_t nannode;      /* the entry whose key is NaN, -1 if none (large) */
   uint32_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
-  int32_t bhead[BVMH_NBUCKETS];
-  int32_t btail[BVMH_NBUCKETS];
+  union {
+    bvm_tnode inl[BVMH_SMALL];
+    struct {
+      int32_t bhead[BVMH_NBUCKETS];
+      int32_t btail[BVMH_NBUCKETS];
+    } lists;
+  } u;
 } bvm_table;
+
+#define bvmH_issmall(t) ((t)->hidx == NULL)
 
 #define bvmH_val(t) bvmV_mkptr((t), BVMV_TTABLE)
 #define bvmH_of(v) ((bvm_table *)bvmV_ptr(v))

@@ -222,7 +222,6 @@ static bvm_str *intern_new(bvm_vm *vm, uint32_t h, size_t len, int perm) {
   }
   p = (bvm_str *)bvmA_new(vm, sizeof(bvm_str) + len + 1);
   if (p == NULL) return NULL;
-  p->hdr.gcnext = NULL;
   p->hdr.tt = BVMV_TSTRING;
   p->hdr.flags = perm ? BVMO_PERM : 0;
   p->hdr.pad16 = 0;
@@ -263,8 +262,8 @@ static inline void copy_bytes(char *d, const char *s, size_t n) {
 }
 
 /* Intern text known to be short enough and free of NUL bytes. */
-static inline bvm_str *intern_clean(bvm_vm *vm, const char *s, size_t len, int perm) {
-  uint32_t h = bvmS_hash(s, len);
+/* The interned string of the text (hash h), registered if new. */
+static bvm_str *intern_find_or_new(bvm_vm *vm, uint32_t h, const char *s, size_t len, int perm) {
   bvm_str *p;
   if (vm->strtab != NULL) {
     for (p = vm->strtab[h & vm->strtab_mask]; p != NULL; p = p->hnext) {
@@ -276,6 +275,35 @@ static inline bvm_str *intern_clean(bvm_vm *vm, const char *s, size_t len, int p
   }
   p = intern_new(vm, h, len, perm);
   if (p != NULL) copy_bytes(p->data, s, len);
+  return p;
+}
+
+/* Slot of a short text in the recent-string cache. */
+static inline uint32_t scache_slot(const char *s, size_t len) {
+  uint32_t x = (uint32_t)len * 0x9E3779B1u;
+  if (len > 0) x ^= (uint32_t)(unsigned char)s[0] * 0x85EBCA6Bu ^ (uint32_t)(unsigned char)s[len - 1] << 7;
+  return (x >> 27) & (BVMS_NCACHE - 1u);
+}
+
+static inline bvm_str *intern_clean(bvm_vm *vm, const char *s, size_t len, int perm) {
+  uint32_t h, slot = 0;
+  bvm_str *p;
+  if (len <= BVMS_CACHE_MAXLEN) { /* messages and host calls intern the same few names */
+    size_t i;
+    slot = scache_slot(s, len);
+    p = vm->scache[slot];
+    if (p != NULL && p->len == len) {
+      for (i = 0; i < len && p->data[i] == s[i]; i++) {
+      }
+      if (i == len) {
+        if (perm) p->hdr.flags |= BVMO_PERM;
+        return p;
+      }
+    }
+  }
+  h = bvmS_hash(s, len);
+  p = intern_find_or_new(vm, h, s, len, perm);
+  if (p != NULL && len <= BVMS_CACHE_MAXLEN) vm->scache[slot] = p;
   return p;
 }
 
@@ -375,6 +403,7 @@ int bvmS_cmp(const bvm_str *a, const bvm_str *b) {
 
 void bvmS_sweep(bvm_vm *vm) {
   uint32_t i, size;
+  memset(vm->scache, 0, sizeof vm->scache);
   if (vm->strtab == NULL) return;
   size = vm->strtab_mask + 1;
   for (i = 0; i < size; i++) {
@@ -395,6 +424,7 @@ void bvmS_sweep(bvm_vm *vm) {
 
 void bvmS_freeall(bvm_vm *vm) {
   uint32_t i, size;
+  memset(vm->scache, 0, sizeof vm->scache);
   if (vm->strtab == NULL) return;
   size = vm->strtab_mask + 1;
   for (i = 0; i < size; i++) {

@@ -7,9 +7,12 @@
  *  - a table entry holding nil, for neighbors.map (B36 reproduced: nil
  *    results are entries, counted by count());
  *  - the collection check at the host entry bvm_process_in;
- *  - filling neighbors.poses in one go (bvm_neighbors_set).
+ *  - filling neighbors.poses in one go (bvm_neighbors_set);
+ *  - the decoder's strings and table stores, without the public API's
+ *    checks it has already made.
  */
 #include "bvm_int.h"
+#include "lib.h"
 #include "msg.h"
 
 int sw_closure_wire(bvm_vm *vm, bvm_value c, uint8_t *kind, uint32_t *addr) {
@@ -80,4 +83,13 @@ int sw_poses_fill(bvm_vm *vm, bvm_value poses, uint32_t n, const uint16_t *ids,
       return sw_fail(vm);
   }
   return BVM_OK;
+}
+
+bvm_value sw_string_wire(bvm_vm *vm, const char *p, size_t len) {
+  return bvmS_intern_nonul(vm, p, len);
+}
+
+int sw_table_put_wire(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v) {
+  if (bvmV_isclosure(v)) return bvm_table_put(vm, t, k, v);
+  return bvmH_set(vm, bvmH_of(t), k, v);
 }

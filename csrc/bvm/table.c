@@ -60,32 +60,34 @@ static inline int isnankey(bvm_value k) { return bvmV_isfloat(k) && isnan(bvmV_t
 
 bvm_table *bvmH_new(bvm_vm *vm) {
   bvm_table *t = (bvm_table *)bvmA_newobj(vm, BVMV_TTABLE, sizeof(bvm_table));
-  int b;
   if (t == NULL) return NULL;
   t->gclist = NULL;
-  t->node = NULL;
+  t->node = t->u.inl;
   t->hidx = NULL;
   t->count = 0;
-  t->ncap = 0;
+  t->ncap = BVMH_SMALL;
   t->nused = 0;
   t->hmask = 0;
   t->freelist = -1;
   t->nannode = -1;
   t->hasfloat = 0;
-  for (b = 0; b < BVMH_NBUCKETS; b++) {
-    t->bhead[b] = -1;
-    t->btail[b] = -1;
+  /* inline entries past count have absent keys (GLOAD/GSTORE probe cached
+   * indices by key) */
+  {
+    int j;
+    for (j = 0; j < BVMH_SMALL; j++) t->u.inl[j].key = BVMV_ABSENT;
   }
   return t;
 }
 
 size_t bvmH_memsize(const bvm_table *t) {
+  if (bvmH_issmall(t)) return sizeof(bvm_table);
   return sizeof(bvm_table) + (size_t)t->ncap * sizeof(bvm_tnode) +
-         (t->ncap ? (size_t)(t->hmask + 1) * sizeof(int32_t) : 0);
+         (size_t)(t->hmask + 1) * sizeof(int32_t);
 }
 
 void bvmH_free(bvm_vm *vm, bvm_table *t) {
-  if (t->ncap != 0) {
+  if (!bvmH_issmall(t)) {
     bvmA_free(vm, t->node, (size_t)t->ncap * sizeof(bvm_tnode));
     bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
   }
@@ -102,8 +104,32 @@ int bvmH_checkkey(bvm_vm *vm, bvm_value k) {
 
 static int32_t nanfind(const bvm_table *t) {
   int32_t i;
-  for (i = t->bhead[0]; i >= 0; i = t->node[i].onext) {
+  for (i = t->u.lists.bhead[0]; i >= 0; i = t->node[i].onext) {
     if (bvmV_isnum(t->node[i].key)) return i;
+  }
+  return -1;
+}
+
+/* Small table: the entries are in iteration order, so the first one that
+ * matches by the key rules is the one the bucket scan finds. */
+static int32_t small_find(const bvm_table *t, bvm_value k) {
+  int32_t i, n = (int32_t)t->count;
+  uint32_t b;
+  if (bvmV_isstring(k)) {
+    for (i = 0; i < n; i++)
+      if (t->node[i].key == k) return i;
+    return -1;
+  }
+  b = bvmH_bucket(k);
+  if (isnankey(k)) { /* the first number of bucket 0 */
+    for (i = 0; i < n; i++)
+      if (t->node[i].bucket == 0 && bvmV_isnum(t->node[i].key)) return i;
+    return -1;
+  }
+  for (i = 0; i < n; i++) {
+    const bvm_tnode *e = &t->node[i];
+    if (e->bucket == b && !bvmV_isstring(e->key) && (numeq(e->key, k) || isnankey(e->key)))
+      return i;
   }
   return -1;
 }
@@ -113,6 +139,7 @@ int32_t bvmH_find_slow(const bvm_table *t, bvm_value k) {
   uint32_t b;
   int several = 0;
   if (t->count == 0) return -1;
+  if (bvmH_issmall(t)) return small_find(t, k);
   if (bvmV_isstring(k)) {
     i = t->hidx[bvmS_of(k)->hash & t->hmask];
     while (i >= 0 && t->node[i].key != k) i = t->node[i].hnext;
@@ -138,7 +165,7 @@ int32_t bvmH_find_slow(const bvm_table *t, bvm_value k) {
   }
   if (!several) return first;
   /* rare: several entries compare equal; the first in bucket order wins */
-  for (i = t->bhead[b]; i >= 0; i = t->node[i].onext) {
+  for (i = t->u.lists.bhead[b]; i >= 0; i = t->node[i].onext) {
     const bvm_tnode *n = &t->node[i];
     if (i == t->nannode || (!bvmV_isstring(n->key) && numeq(n->key, k))) return i;
   }
@@ -168,33 +195,56 @@ static void order_unlink(bvm_table *t, int32_t i) {
   if (n->oprev >= 0)
     t->node[n->oprev].onext = n->onext;
   else
-    t->bhead[n->bucket] = n->onext;
+    t->u.lists.bhead[n->bucket] = n->onext;
   if (n->onext >= 0)
     t->node[n->onext].oprev = n->oprev;
   else
-    t->btail[n->bucket] = n->oprev;
+    t->u.lists.btail[n->bucket] = n->oprev;
 }
 
 static void order_append(bvm_table *t, int32_t i) {
   bvm_tnode *n = &t->node[i];
   uint32_t b = n->bucket;
   n->onext = -1;
-  n->oprev = t->btail[b];
-  if (t->btail[b] >= 0)
-    t->node[t->btail[b]].onext = i;
+  n->oprev = t->u.lists.btail[b];
+  if (t->u.lists.btail[b] >= 0)
+    t->node[t->u.lists.btail[b]].onext = i;
   else
-    t->bhead[b] = i;
-  t->btail[b] = i;
+    t->u.lists.bhead[b] = i;
+  t->u.lists.btail[b] = i;
 }
 
-void bvmH_touch(bvm_table *t, int32_t i) {
-  if (t->btail[t->node[i].bucket] == i) return;
-  order_unlink(t, i);
-  order_append(t, i);
+/* Small table: entry i goes to the end of its bucket's run; its new index. */
+static int32_t small_touch(bvm_table *t, int32_t i) {
+  int32_t q = i;
+  bvm_tnode e;
+  while ((uint32_t)q + 1u < t->count && t->node[q + 1].bucket == t->node[i].bucket) q++;
+  if (q == i) return i;
+  e = t->node[i];
+  for (; i < q; i++) t->node[i] = t->node[i + 1]; /* a few entries: no memmove call */
+  t->node[q] = e;
+  return q;
+}
+
+int32_t bvmH_touch(bvm_table *t, int32_t i) {
+  if (bvmH_issmall(t)) return small_touch(t, i);
+  if (t->u.lists.btail[t->node[i].bucket] != i) {
+    order_unlink(t, i);
+    order_append(t, i);
+  }
+  return i;
 }
 
 void bvmH_delnode(bvm_table *t, int32_t i) {
   bvm_tnode *n = &t->node[i];
+  if (bvmH_issmall(t)) {
+    t->count--;
+    for (; (uint32_t)i < t->count; i++) t->node[i] = t->node[i + 1];
+    t->node[t->count].key = BVMV_ABSENT;
+    t->node[t->count].val = BVMV_NIL;
+    t->nused = t->count;
+    return;
+  }
   if (i == t->nannode)
     t->nannode = -1;
   else
@@ -207,8 +257,51 @@ void bvmH_delnode(bvm_table *t, int32_t i) {
   t->count--;
 }
 
+/* A full small table becomes large: 2 * BVMH_SMALL entries, the entries
+ * keep their indices (they were in iteration order, and are appended to
+ * their buckets' lists in that order). */
+static int make_large(bvm_vm *vm, bvm_table *t) {
+  uint32_t ncap = 2 * BVMH_SMALL, j;
+  bvm_tnode *nn;
+  int32_t *nh;
+  nh = (int32_t *)bvmA_new(vm, (size_t)ncap * sizeof(int32_t));
+  if (nh == NULL) return BVM_ERR_MEMORY;
+  nn = (bvm_tnode *)bvmA_new(vm, (size_t)ncap * sizeof(bvm_tnode));
+  if (nn == NULL) {
+    bvmA_free(vm, nh, (size_t)ncap * sizeof(int32_t));
+    return BVM_ERR_MEMORY;
+  }
+  memcpy(nn, t->u.inl, (size_t)t->count * sizeof(bvm_tnode));
+  for (j = t->count; j < ncap; j++) {
+    nn[j].key = BVMV_ABSENT;
+    nn[j].val = BVMV_NIL;
+  }
+  for (j = 0; j < ncap; j++) nh[j] = -1;
+  t->node = nn;
+  t->hidx = nh;
+  t->ncap = ncap;
+  t->hmask = ncap - 1;
+  t->nused = t->count;
+  t->freelist = -1;
+  t->nannode = -1;
+  for (j = 0; j < BVMH_NBUCKETS; j++) {
+    t->u.lists.bhead[j] = -1;
+    t->u.lists.btail[j] = -1;
+  }
+  for (j = 0; j < t->count; j++) {
+    if (isnankey(nn[j].key)) {
+      t->nannode = (int32_t)j;
+      nn[j].hnext = -1;
+    } else {
+      chain_insert(t, (int32_t)j);
+    }
+    order_append(t, (int32_t)j);
+  }
+  return BVM_OK;
+}
+
 static int grow(bvm_vm *vm, bvm_table *t) {
-  uint32_t ncap = t->ncap == 0 ? 4 : t->ncap * 2;
+  uint32_t ncap = t->ncap * 2;
   bvm_tnode *nn;
   int32_t *nh;
   uint32_t j;
@@ -221,7 +314,7 @@ static int grow(bvm_vm *vm, bvm_table *t) {
     bvmA_free(vm, nh, (size_t)ncap * sizeof(int32_t));
     return BVM_ERR_MEMORY;
   }
-  if (t->ncap != 0) bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
+  bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
   t->node = nn;
   t->hidx = nh;
   t->ncap = ncap;
@@ -233,33 +326,90 @@ static int grow(bvm_vm *vm, bvm_table *t) {
   return BVM_OK;
 }
 
+/* Overwrite entry i (found for key k) with v: the key object may change
+ * (3.7), and the entry moves to the end of its bucket. */
+static void overwrite(bvm_table *t, int32_t i, bvm_value k, bvm_value v) {
+  bvm_tnode *n = &t->node[i];
+  if (bvmH_issmall(t)) {
+    if (!isnankey(k) && n->key != k) {
+      n->key = k;
+      if (bvmV_isfloat(k)) t->hasfloat = 1;
+    }
+  } else if (i == t->nannode) {
+    if (!isnankey(k)) {
+      /* a number replaces the NaN key: the entry becomes an ordinary one */
+      t->nannode = -1;
+      n->key = k;
+      chain_insert(t, i);
+    }
+  } else if (!isnankey(k) && n->key != k) {
+    /* the new key object replaces the old one (3.7); same bucket and same
+     * float32 value, hence same chain */
+    n->key = k;
+    if (bvmV_isfloat(k)) t->hasfloat = 1;
+  }
+  n->val = v;
+}
+
+/* Small table with room: a new entry at the end of its bucket's run. */
+static int32_t small_insert(bvm_table *t, bvm_value k, bvm_value v, uint32_t b) {
+  int32_t p = (int32_t)t->count, j;
+  while (p > 0 && t->node[p - 1].bucket > b) p--;
+  for (j = (int32_t)t->count; j > p; j--) t->node[j] = t->node[j - 1];
+  t->node[p].key = k;
+  t->node[p].val = v;
+  t->node[p].bucket = b;
+  t->node[p].hnext = t->node[p].onext = t->node[p].oprev = -1;
+  t->count++;
+  t->nused = t->count;
+  return p;
+}
+
 int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *idx) {
-  int32_t i = bvmH_find(t, k);
+  int32_t i;
   bvm_tnode *n;
+  uint32_t b;
+  if (bvmH_issmall(t) && v != BVMV_NIL && v != BVMV_ABSENT &&
+      (bvmV_isstring(k) || (bvmV_isint(k) && !t->hasfloat))) {
+    /* the usual store into a small table: keys match by identity */
+    for (i = 0; i < (int32_t)t->count; i++) {
+      if (t->node[i].key == k) {
+        t->node[i].val = v;
+        i = small_touch(t, i);
+        if (idx) *idx = i;
+        return BVM_OK;
+      }
+    }
+    if (t->count < BVMH_SMALL) {
+      i = small_insert(t, k, v, bvmV_isstring(k) ? bvmS_of(k)->id % 10u : bvmH_bucket(k));
+      if (idx) *idx = i;
+      return BVM_OK;
+    }
+  }
+  i = bvmH_find(t, k);
   if (v == BVMV_NIL || v == BVMV_ABSENT) {
     if (i >= 0) bvmH_delnode(t, i);
     if (idx) *idx = -1;
     return BVM_OK;
   }
   if (i >= 0) {
-    n = &t->node[i];
-    if (i == t->nannode) {
-      if (!isnankey(k)) {
-        /* a number replaces the NaN key: the entry becomes an ordinary one */
-        t->nannode = -1;
-        n->key = k;
-        chain_insert(t, i);
-      }
-    } else if (!isnankey(k) && n->key != k) {
-      /* the new key object replaces the old one (3.7); same bucket and same
-       * float32 value, hence same chain */
-      n->key = k;
-      if (bvmV_isfloat(k)) t->hasfloat = 1;
-    }
-    n->val = v;
-    bvmH_touch(t, i);
+    overwrite(t, i, k, v);
+    i = bvmH_touch(t, i);
     if (idx) *idx = i;
     return BVM_OK;
+  }
+  b = bvmH_bucket(k);
+  if (bvmV_isfloat(k)) t->hasfloat = 1;
+  if (bvmH_issmall(t)) {
+    if (t->count < BVMH_SMALL) {
+      i = small_insert(t, k, v, b);
+      if (idx) *idx = i;
+      return BVM_OK;
+    }
+    {
+      int rc = make_large(vm, t);
+      if (rc != BVM_OK) return rc;
+    }
   }
   if (t->freelist >= 0) {
     i = t->freelist;
@@ -274,8 +424,7 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
   n = &t->node[i];
   n->key = k;
   n->val = v;
-  n->bucket = bvmH_bucket(k);
-  if (bvmV_isfloat(k)) t->hasfloat = 1;
+  n->bucket = b;
   if (isnankey(k)) {
     t->nannode = i;
     n->hnext = -1;
@@ -295,16 +444,18 @@ int bvmH_set(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v) {
 int32_t bvmH_first(const bvm_table *t) {
   int b;
   if (t->count == 0) return -1;
+  if (bvmH_issmall(t)) return 0;
   for (b = 0; b < BVMH_NBUCKETS; b++)
-    if (t->bhead[b] >= 0) return t->bhead[b];
+    if (t->u.lists.bhead[b] >= 0) return t->u.lists.bhead[b];
   return -1;
 }
 
 int32_t bvmH_next(const bvm_table *t, int32_t i) {
   uint32_t b;
+  if (bvmH_issmall(t)) return (uint32_t)i + 1u < t->count ? i + 1 : -1;
   if (t->node[i].onext >= 0) return t->node[i].onext;
   for (b = t->node[i].bucket + 1; b < BVMH_NBUCKETS; b++)
-    if (t->bhead[b] >= 0) return t->bhead[b];
+    if (t->u.lists.bhead[b] >= 0) return t->u.lists.bhead[b];
   return -1;
 }
 

@@ -627,7 +627,7 @@ redispatch:
         bvmH_delnode(g, (int32_t)c - 1);
       } else {
         g->node[c - 1].val = v;
-        bvmH_touch(g, (int32_t)c - 1);
+        vm->gcache[a] = (uint32_t)bvmH_touch(g, (int32_t)c - 1) + 1u;
       }
     } else {
       int32_t i;
@@ -667,7 +667,7 @@ redispatch:
       int32_t i = bvmH_find(h, k);
       if (i >= 0 && h->node[i].key == k) { /* overwrite in place, same key object */
         h->node[i].val = v;
-        if (h->btail[h->node[i].bucket] != i) bvmH_touch(h, i);
+        if (!bvmH_islast(h, i)) bvmH_touch(h, i);
         sp -= 3;
         NEXT;
       }
