@@ -134,10 +134,9 @@ struct bvm_vm {
   bvm_state state;
   bvm_state state_before_error;
 
-  /* pending error */
+  /* pending error (the message is at the end: rarely touched) */
   bvm_error err_code;
   int64_t err_offset;
-  char err_msg[BVM_ERRMSG_MAX];
 
   /* heap: all objects except strings */
   bvm_gcobj **objs;      /* every object except strings (those live in the intern set) */
@@ -149,9 +148,6 @@ struct bvm_vm {
   uint32_t strtab_mask;  /* size - 1 (power of 2) */
   uint32_t nstrings;
   uint32_t next_str_id;
-  /* recently interned short strings by a cheap hash of their bytes
-   * (string.c), emptied by every sweep */
-  bvm_str *scache[BVMS_NCACHE];
 
   /* loaded module */
   bvm_module *mod;
@@ -194,7 +190,11 @@ struct bvm_vm {
   bvm_print_fn print;
   void *print_ud;
 
-  /* temporary buffer for natives with many arguments */
+  /* recently interned short strings by a cheap hash of their bytes
+   * (string.c), emptied by every sweep */
+  bvm_str *scache[BVMS_NCACHE];
+
+  char err_msg[BVM_ERRMSG_MAX];
 };
 
 /* ------------------------------------------------------------ memory */
