@@ -50,6 +50,15 @@ hub_ext = Extension(
     extra_link_args=link_args,
 )
 
+# The C kernel of the hub's neighbour search (pure C, no VM calls).  No FP
+# contraction: its results must match numpy's element-wise arithmetic.
+geometry_ext = Extension(
+    "pybuzz.hub._geometry",
+    sources=["src/pybuzz/hub/_geometry.pyx"],
+    extra_compile_args=[*compile_args, "-ffp-contract=off"],
+    extra_link_args=link_args,
+)
+
 setup(
     # the top-level buzz_scripts/ directory is installed as pybuzz/buzz_scripts/
     packages=[*find_packages("src"), "pybuzz.buzz_scripts"],
@@ -60,7 +69,7 @@ setup(
         "pybuzz.buzz_scripts": ["*.bzz"],
     },
     ext_modules=cythonize(
-        [ext, hub_ext],
+        [ext, hub_ext, geometry_ext],
         language_level=3,
         compiler_directives={"embedsignature": True},
     ),

@@ -137,6 +137,41 @@ def test_pose_can_be_turned_off():
     assert "p" not in vm.globals
 
 
+@pytest.mark.parametrize("script, message", [
+    ("function init() {}", "type mismatch: cannot find function 'step()'"),
+    ("function init() {}\nstep = 3",
+     "type mismatch: function 'step()': expected closure, got integer"),
+    ("function init() { step = {} }\nfunction step() {}",
+     "type mismatch: function 'step()': expected closure, got table"),
+])
+def test_step_lookup_errors_are_those_of_call_name(script, message):
+    hub = pybuzz.CommHub(comm_range=1.0, log=lambda rid, line: None)
+    hub.spawn([1, 2], script)
+    hub.step(np.zeros((2, 3)))
+    assert [(e.step, e.robot_id, e.stage, str(e.error)) for e in hub.errors] == [
+        (1, 1, "step", message), (1, 2, "step", message)]
+    assert isinstance(hub.errors[0].error, pybuzz.BuzzTypeError)
+    assert hub.errors[0].error.line is None
+    assert hub.failed == [1, 2]
+    with pytest.raises(pybuzz.BuzzTypeError) as info:     # the same as a direct call
+        hub[1].call("step")
+    assert str(info.value) == message
+
+
+def test_step_is_looked_up_every_step(lines):
+    script = """
+function init() {}
+function other() { log("other ", id) }
+function step() { log("step ", id)  if (id == 1) step = other }
+"""
+    hub = pybuzz.CommHub(comm_range=1.0, log=lines)
+    hub.spawn([1, 2], script)
+    for _ in range(2):
+        hub.step(np.zeros((2, 3)))
+    assert lines.lines == ["[R1] step 1", "[R2] step 2", "[R1] other 1", "[R2] step 2"]
+    assert hub.errors == []
+
+
 def test_hook_calls_are_readable_after_the_step():
     script = """
 t = 0

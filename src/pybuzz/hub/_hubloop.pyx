@@ -25,8 +25,10 @@ as :class:`pybuzz.BuzzVM`.
 """
 cimport cython
 from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
-from libc.stdlib cimport malloc, realloc, free
-from libc.string cimport memcpy, strlen
+from libc.stdlib cimport calloc, malloc, realloc, free
+from libc.string cimport memcpy, memset, strlen
+from cpython.ref cimport Py_INCREF
+from cpython.tuple cimport PyTuple_New, PyTuple_SET_ITEM
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from pybuzz.cbvm cimport *
@@ -120,11 +122,14 @@ cdef object _snapshot(BuzzVM owner, bvm_value v, int depth):
     return owner._to_py(v)
 
 
-# names of the pose table, in registration order (reference 5.8)
-cdef const char *_POSE_NAMES[9]
-_POSE_NAMES[:] = [b"pose", b"position", b"orientation", b"x", b"y", b"z",
-                  b"yaw", b"pitch", b"roll"]
+# the names the loop uses in every step: the pose table's, in registration
+# order (reference 5.8), then the step function's
+cdef const char *_NAMES[10]
+_NAMES[:] = [b"pose", b"position", b"orientation", b"x", b"y", b"z",
+             b"yaw", b"pitch", b"roll", b"step"]
+DEF N_NAMES = 10
 DEF N_POSE_NAMES = 9
+DEF NAME_STEP = 9
 
 
 @cython.final
@@ -135,18 +140,23 @@ cdef class Recorder:
     in call order; arguments are snapshots (tables become dicts).  The
     recording natives stay valid as long as the VM (they are kept in the
     VM's hook list); after :meth:`detach` they record nothing.
+
+    The names the loop needs in every step (pose fields, ``step``) are
+    interned and pinned in the VM the first time they are needed.
     """
     cdef public list calls
     cdef BuzzVM vm
     cdef bint detached
-    cdef bint have_names
-    cdef bvm_value names[N_POSE_NAMES]
+    cdef bint have_pose_names       # names[0 .. N_POSE_NAMES-1] are pinned
+    cdef bint have_step_name        # names[NAME_STEP] is pinned
+    cdef bvm_value names[N_NAMES]
 
     def __cinit__(self, BuzzVM vm):
         self.vm = vm
         self.calls = []
         self.detached = False
-        self.have_names = False
+        self.have_pose_names = False
+        self.have_step_name = False
 
     def register(self, name):
         """Register ``name`` in the VM as a recording native (VM must be loaded)."""
@@ -167,18 +177,30 @@ cdef class Recorder:
         self.detached = True
         self.calls = []
 
-    cdef int pose_names(self, bvm_vm *vm) noexcept:
-        """Intern and pin the pose names once; BVM_OK or an error code."""
+    cdef inline int pose_names(self, bvm_vm *vm) noexcept:
+        """Pin the pose names (once); BVM_OK or an error code."""
+        if not self.have_pose_names:
+            if self._pin(vm, 0, N_POSE_NAMES) != BVM_OK:
+                return BVM_ERR_MEMORY
+            self.have_pose_names = True
+        return BVM_OK
+
+    cdef inline int step_name(self, bvm_vm *vm) noexcept:
+        """Pin ``step`` (once); BVM_OK or an error code."""
+        if not self.have_step_name:
+            if self._pin(vm, NAME_STEP, NAME_STEP + 1) != BVM_OK:
+                return BVM_ERR_MEMORY
+            self.have_step_name = True
+        return BVM_OK
+
+    cdef int _pin(self, bvm_vm *vm, int first, int end) noexcept:
         cdef int i
         cdef bvm_value v
-        if self.have_names:
-            return BVM_OK
-        for i in range(N_POSE_NAMES):
-            v = bvm_string(vm, _POSE_NAMES[i], strlen(_POSE_NAMES[i]))
+        for i in range(first, end):
+            v = bvm_string(vm, _NAMES[i], strlen(_NAMES[i]))
             if bvm_typeof(v) != BVM_TSTRING or bvm_ref(vm, v) < 0:
                 return BVM_ERR_MEMORY
             self.names[i] = v
-        self.have_names = True
         return BVM_OK
 
 
@@ -192,11 +214,16 @@ cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
                  const bvm_value *argv, bvm_value *ret) noexcept:
     cdef _RecHook h = <_RecHook>ud
     cdef int i
+    cdef tuple args
     if h.rec.detached:
         ret[0] = bvm_nil()
         return BVM_OK
     try:
-        args = tuple([_snapshot(h.rec.vm, argv[i], 0) for i in range(argc)])
+        args = PyTuple_New(argc)
+        for i in range(argc):
+            v = _snapshot(h.rec.vm, argv[i], 0)
+            Py_INCREF(v)
+            PyTuple_SET_ITEM(args, i, v)
         h.rec.calls.append((h.name, args))
         ret[0] = bvm_nil()
         return BVM_OK
@@ -228,9 +255,12 @@ cdef class Outbox:
     cdef public int64_t deliver_at
 
     def __cinit__(self, int nrows):
+        if nrows < 0:
+            raise ValueError("nrows must be >= 0")
         self.nrows = nrows
-        self.ids = <uint16_t *>malloc((nrows + 1) * sizeof(uint16_t))
-        self.mptr = <int64_t *>malloc((nrows + 1) * sizeof(int64_t))
+        # zeroed: an outbox no loop has filled has rows of id 0 without messages
+        self.ids = <uint16_t *>calloc(nrows + 1, sizeof(uint16_t))
+        self.mptr = <int64_t *>calloc(nrows + 1, sizeof(int64_t))
         self.capmsg = 64
         self.moff = <int64_t *>malloc((self.capmsg + 1) * sizeof(int64_t))
         self.capbytes = 1024
@@ -318,14 +348,101 @@ cdef class Outbox:
         ptr = np.ascontiguousarray(ptr, dtype=np.int64)
         src = np.ascontiguousarray(src, dtype=np.int32)
         keep = np.ascontiguousarray(keep, dtype=np.uint8)
-        if ptr.shape[0] != self.nrows + 1 or src.shape[0] != keep.shape[0] or \
-                ptr[0] != 0 or ptr[self.nrows] != src.shape[0] or np.any(np.diff(ptr) < 0) or \
-                (src.shape[0] and (src.min() < 0 or src.max() >= self.nrows)):
+        cdef const int64_t[::1] p = ptr
+        cdef const int32_t[::1] sr = src
+        cdef Py_ssize_t r, e
+        cdef bint ok = p.shape[0] == self.nrows + 1 and sr.shape[0] == keep.shape[0]
+        if ok:
+            ok = p[0] == 0 and p[self.nrows] == sr.shape[0]
+        r = 0
+        while ok and r < self.nrows:
+            ok = p[r + 1] >= p[r]
+            r += 1
+        e = 0
+        while ok and e < sr.shape[0]:
+            ok = 0 <= sr[e] < self.nrows
+            e += 1
+        if not ok:
             raise ValueError("inconsistent delivery plan")
         self.plan_ptr = ptr
         self.plan_src = src
         self.plan_keep = keep
         self.deliver_at = deliver_at
+
+    def rows_for(self, const int64_t[::1] ids, active):
+        """Row of each current hub slot in this outbox (int32 array).
+
+        Slot ``k`` is robot ``ids[k]``; its row is -1 when that robot was not
+        a sender of this outbox or when ``active[k]`` (bool array) is false.
+        """
+        cdef const uint8_t[::1] act = np.ascontiguousarray(active, dtype=np.bool_).view(np.uint8)
+        cdef Py_ssize_t n = ids.shape[0], k
+        cdef int r
+        cdef int32_t *lut
+        cdef bint same = n == self.nrows
+        if act.shape[0] != n:
+            raise ValueError("active must have one flag per slot")
+        rows = np.empty(n, dtype=np.int32)
+        cdef int32_t[::1] o = rows
+        k = 0
+        while same and k < n:
+            same = ids[k] == self.ids[k]
+            k += 1
+        if same:
+            for k in range(n):
+                o[k] = <int32_t>k if act[k] else -1
+            return rows
+        lut = <int32_t *>malloc(65536 * sizeof(int32_t))
+        if lut == NULL:
+            raise MemoryError()
+        memset(lut, 0xFF, 65536 * sizeof(int32_t))     # -1
+        for r in range(self.nrows):
+            lut[self.ids[r]] = r
+        for k in range(n):
+            o[k] = lut[ids[k]] if act[k] and 0 <= ids[k] <= 0xFFFF else -1
+        free(lut)
+        return rows
+
+    def delivery_counts(self, const int32_t[::1] rows):
+        """``(delivered messages, delivered bytes, dropped messages)`` of the plan
+        when slot ``k`` receives as row ``rows[k]`` (-1: none).
+
+        Counted per message and receiver row: delivered when the packet is
+        kept and the row has a receiver, dropped otherwise.
+        """
+        cdef const int64_t[::1] ptr
+        cdef const int32_t[::1] src
+        cdef const uint8_t[::1] keep
+        cdef uint8_t *present
+        cdef Py_ssize_t k
+        cdef int r
+        cdef int32_t sr
+        cdef int64_t e, msgs, delivered = 0, nbytes = 0, dropped = 0
+        if self.plan_ptr is None:
+            raise ValueError("the outbox has no delivery plan")
+        ptr = self.plan_ptr
+        src = self.plan_src
+        keep = self.plan_keep
+        present = <uint8_t *>calloc(self.nrows + 1, 1)
+        if present == NULL:
+            raise MemoryError()
+        for k in range(rows.shape[0]):
+            if rows[k] >= self.nrows:
+                free(present)
+                raise IndexError("row out of range")
+            if rows[k] >= 0:
+                present[rows[k]] = 1
+        for r in range(self.nrows):
+            for e in range(ptr[r], ptr[r + 1]):
+                sr = src[e]
+                msgs = self.mptr[sr + 1] - self.mptr[sr]
+                if keep[e] and present[r]:
+                    delivered += msgs
+                    nbytes += self.moff[self.mptr[sr + 1]] - self.moff[self.mptr[sr]]
+                else:
+                    dropped += msgs
+        free(present)
+        return delivered, nbytes, dropped
 
 
 # ---------------------------------------------------------------- loop
@@ -360,7 +477,7 @@ cdef class HubLoop:
         free(self.active)
 
     def set_robots(self, list vms, list recorders, active, ids):
-        """Install the robots (BuzzVM list, Recorder-or-None list, active flags, robot ids)."""
+        """Install the robots (BuzzVM list, Recorder list, active flags, robot ids)."""
         cdef int n = len(vms), k
         cdef BuzzVM bv
         if len(recorders) != n or len(active) != n or len(ids) != n:
@@ -368,8 +485,8 @@ cdef class HubLoop:
         for k in range(n):
             if not isinstance(vms[k], BuzzVM):
                 raise TypeError("set_robots: vms must be BuzzVM objects")
-            if recorders[k] is not None and not isinstance(recorders[k], Recorder):
-                raise TypeError("set_robots: recorders must be Recorder or None")
+            if not isinstance(recorders[k], Recorder):
+                raise TypeError("set_robots: recorders must be Recorder objects")
             if not 0 <= ids[k] <= 0xFFFF:
                 raise ValueError("set_robots: robot ids must be in 0..65535")
         self.n = 0
@@ -552,7 +669,7 @@ cdef class HubLoop:
         cdef int64_t used
         cdef uint64_t rej0
         cdef int64_t rej_acc = 0
-        cdef object rec
+        cdef Recorder rec
         if have_pose:
             pz = pose
         if have_in:
@@ -566,9 +683,9 @@ cdef class HubLoop:
         for k in range(n):
             out.ids[k] = self.ids[k]
             out.mptr[k + 1] = out.mptr[k]
-            rec = self.recorders[k]
-            if rec is not None and (<Recorder>rec).calls:
-                (<Recorder>rec).calls = []
+            rec = <Recorder>self.recorders[k]
+            if rec.calls:
+                rec.calls = []
             if not self.active[k]:
                 continue
             bv = <BuzzVM>self.vms[k]
@@ -627,15 +744,19 @@ cdef class HubLoop:
             rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
             # 4. host sensor globals
             if have_pose:
-                rc = _put_pose(vm, <Recorder>rec if rec is not None else None,
-                               pz[k, 0], pz[k, 1], pz[k, 2], pz[k, 3], pz[k, 4], pz[k, 5])
+                rc = rec.pose_names(vm)
+                if rc == BVM_OK:
+                    rc = _put_pose(vm, rec.names, pz[k, 0], pz[k, 1], pz[k, 2],
+                                   pz[k, 3], pz[k, 4], pz[k, 5])
                 if rc != BVM_OK:
                     self._fail(k, STAGE_POSE, rc)
                     continue
             # 5. step()
             t0 = _now()
             self._enter(bv)
-            rc = bvm_call_name(vm, b"step", 0, NULL, NULL)
+            rc = rec.step_name(vm)
+            if rc == BVM_OK:
+                rc = _call_step(vm, rec.names[NAME_STEP])
             if not self._left_ok(bv, vm, rc):
                 vm_acc += _now() - t0
                 self._fail(k, STAGE_STEP, rc)
@@ -667,7 +788,7 @@ cdef class HubLoop:
             out.mptr[k + 1] = out.nmsg
             # (no explicit collection: the VM collects the neighbour tables,
             # pose and decoded messages the hub creates at its next host
-            # entry, bvm_process_in / bvm_call_name, when its debt is due)
+            # entry, bvm_process_in / bvm_call, when its debt is due)
         t1 = _now()
         self.vm_time = vm_acc
         self.hub_time = (t1 - t_start) - vm_acc
@@ -675,18 +796,14 @@ cdef class HubLoop:
         return out
 
 
-cdef int _put_pose(bvm_vm *vm, Recorder rec, double x, double y, double z,
+cdef int _put_pose(bvm_vm *vm, const bvm_value *nm, double x, double y, double z,
                    double yaw, double pitch, double roll) noexcept:
-    """pose = {.position = {.x, .y, .z}, .orientation = {.yaw, .pitch, .roll}} (7.4)."""
+    """pose = {.position = {.x, .y, .z}, .orientation = {.yaw, .pitch, .roll}} (7.4).
+
+    ``nm``: the pinned names (:meth:`Recorder.pose_names`).
+    """
     cdef bvm_value tp, tpos, tori
-    cdef bvm_value *nm
     cdef int rc
-    if rec is None:
-        return _put_pose_slow(vm, x, y, z, yaw, pitch, roll)
-    rc = rec.pose_names(vm)
-    if rc != BVM_OK:
-        return rc
-    nm = rec.names
     tp = bvm_table_new(vm)
     tpos = bvm_table_new(vm)
     tori = bvm_table_new(vm)
@@ -713,34 +830,21 @@ cdef int _put_pose(bvm_vm *vm, Recorder rec, double x, double y, double z,
     return rc
 
 
-cdef int _put_pose_slow(bvm_vm *vm, double x, double y, double z,
-                        double yaw, double pitch, double roll) noexcept:
-    cdef bvm_value tp, tpos, tori
-    cdef int rc
-    tp = bvm_table_new(vm)
-    tpos = bvm_table_new(vm)
-    tori = bvm_table_new(vm)
-    if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
-            bvm_typeof(tori) != BVM_TTABLE:
-        return BVM_ERR_MEMORY
-    rc = bvm_table_put_field(vm, tpos, b"x", bvm_float(<float>x))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tpos, b"y", bvm_float(<float>y))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tpos, b"z", bvm_float(<float>z))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tori, b"yaw", bvm_float(<float>yaw))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tori, b"pitch", bvm_float(<float>pitch))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tori, b"roll", bvm_float(<float>roll))
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tp, b"position", tpos)
-    if rc == BVM_OK:
-        rc = bvm_table_put_field(vm, tp, b"orientation", tori)
-    if rc == BVM_OK:
-        rc = bvm_set_global(vm, b"pose", tp)
-    return rc
+cdef int _call_step(bvm_vm *vm, bvm_value name) noexcept:
+    """``bvm_call_name(vm, "step", 0, NULL, NULL)`` with the name already
+    interned (``name``, pinned): the same lookup, errors and call."""
+    cdef bvm_value f
+    cdef bvm_type t
+    cdef int rc = bvm_table_get(vm, bvm_globals_table(vm), name, &f)
+    if rc != BVM_OK:
+        return rc
+    t = bvm_typeof(f)
+    if t == BVM_TNIL:
+        return bvm_raise(vm, BVM_ERR_TYPE, "cannot find function '%s()'", b"step")
+    if t != BVM_TCLOSURE:
+        return bvm_raise(vm, BVM_ERR_TYPE, "function '%s()': expected closure, got %s", b"step",
+                         bvm_type_name(t))
+    return bvm_call(vm, f, 0, NULL, NULL)
 
 
 def _closed_error():

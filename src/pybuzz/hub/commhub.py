@@ -16,7 +16,8 @@ messages a robot sends in step *t* go to the robots in range of it in step
 *t* and, on a lossless zero-latency channel, are processed at step *t + 1*.
 
 The hot loop is :class:`pybuzz.hub._hubloop.HubLoop` (Cython, one C loop
-over the robots); geometry and the channel are vectorised numpy.
+over the robots); the neighbour search is a C kernel
+(:mod:`pybuzz.hub._geometry`) and the channel vectorised numpy.
 """
 from __future__ import annotations
 
@@ -307,15 +308,17 @@ class CommHub:
             pos = np.column_stack([pos, np.zeros(pos.shape[0])])
         if pos.shape != (n, 3):
             raise ValueError(f"positions must have shape ({n}, 3), got {np.shape(positions)}")
-        if not np.all(np.isfinite(pos)):
+        if not np.isfinite(pos).all():
             raise ValueError("positions must be finite")
-        orient = np.zeros((n, 3))
+        # x y z yaw pitch roll of every robot (the pose global's values)
+        frame = np.zeros((n, 6))
+        frame[:, :3] = pos
         if headings is not None:
             h = np.asarray(headings, dtype=np.float64)
             if h.shape == (n,):
-                orient[:, 0] = h
+                frame[:, 3] = h
             elif h.shape == (n, 3):
-                orient[:] = h
+                frame[:, 3:] = h
             else:
                 raise ValueError(f"headings must have shape ({n},) or ({n}, 3), got {h.shape}")
         self.step_count += 1
@@ -332,14 +335,16 @@ class CommHub:
         active = self._active
 
         # neighbours and measurements
-        graph = neighbor_graph(pos, self.comm_range, headings=orient[:, 0], ids=ids)
+        graph = neighbor_graph(pos, self.comm_range, headings=frame[:, 3], ids=ids)
         self.graph = graph
         dist, az, el = self.channel.perturb(graph.distance, graph.azimuth, graph.elevation)
         scale = UNITS[self.unit]
-        dist32 = np.ascontiguousarray(dist * scale, dtype=np.float32)
+        if scale != 1.0:
+            dist = dist * scale
+        dist32 = np.ascontiguousarray(dist, dtype=np.float32)
         az32 = np.ascontiguousarray(az, dtype=np.float32)
         el32 = np.ascontiguousarray(el, dtype=np.float32)
-        pose = np.ascontiguousarray(np.column_stack([pos, orient])) if self.pose else None
+        pose = frame if self.pose else None
 
         # messages due now
         due = []
@@ -348,9 +353,9 @@ class CommHub:
         stats = HubStats(step=t, robots=n, links=graph.nnz)
         rows_list = []
         for box in due:
-            rows = self._rows_for(box, ids, active)
+            rows = box.rows_for(ids, active)
             rows_list.append(rows)
-            d, b, dr = self._delivery_counts(box, rows)
+            d, b, dr = box.delivery_counts(rows)
             stats.delivered += d
             stats.bytes_delivered += b
             stats.dropped += dr
@@ -413,34 +418,6 @@ class CommHub:
         return self.totals
 
     # ---------------------------------------------------------- internals
-    def _rows_for(self, box: Any, ids: NDArray[np.int64], active: NDArray[np.bool_]
-                  ) -> NDArray[np.int32]:
-        """Row of each current slot in ``box`` (-1: not a sender then, or not active)."""
-        box_ids = box.robot_ids().astype(np.int64)
-        if box_ids.shape == ids.shape and np.array_equal(box_ids, ids):
-            rows = np.arange(ids.shape[0], dtype=np.int32)
-            rows[~active] = -1
-            return rows
-        lut = np.full(65536, -1, dtype=np.int32)
-        lut[box_ids] = np.arange(box_ids.shape[0], dtype=np.int32)
-        rows = lut[ids] if ids.shape[0] else np.empty(0, dtype=np.int32)
-        rows = np.ascontiguousarray(rows, dtype=np.int32)
-        rows[~active] = -1
-        return rows
-
-    @staticmethod
-    def _delivery_counts(box: Any, rows: NDArray[np.int32]) -> tuple[int, int, int]:
-        """(delivered messages, delivered bytes, dropped messages) of ``box``."""
-        nm, nb = box.counts()
-        ptr, src = box.plan_ptr, box.plan_src
-        keep = box.plan_keep.astype(bool)
-        present = np.zeros(box.nrows, dtype=bool)
-        present[rows[rows >= 0]] = True
-        recv = np.repeat(np.arange(box.nrows), np.diff(ptr))
-        ok = keep & present[recv]
-        msgs = nm[src]
-        return int(msgs[ok].sum()), int(nb[src][ok].sum()), int(msgs[~ok].sum())
-
     def _record_error(self, robot: _Robot, stage: str, exc: BaseException) -> None:
         robot.failed = True
         self._dirty = True

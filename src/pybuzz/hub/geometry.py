@@ -1,9 +1,11 @@
 """Who is in range of whom, and where each neighbour is in the observer's frame.
 
 :func:`neighbor_graph` finds the pairs of robots within communication range
-with :class:`scipy.spatial.cKDTree` and returns them as a CSR adjacency
-(row ``i``: the robots robot ``i`` sees, sorted by robot id) with, for every
-entry, the quantities a range-and-bearing sensor reports (reference 6.3):
+(a cell grid in C, :mod:`pybuzz.hub._geometry`; the same pairs as
+:meth:`scipy.spatial.cKDTree.query_pairs`) and returns them as a CSR
+adjacency (row ``i``: the robots robot ``i`` sees, sorted by robot id) with,
+for every entry, the quantities a range-and-bearing sensor reports
+(reference 6.3):
 
 * ``distance`` -- Euclidean distance (metres, the unit of the positions);
 * ``azimuth`` -- angle in the observer's horizontal (XY) plane,
@@ -20,7 +22,8 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
+
+from . import _geometry
 
 __all__ = ["NeighborGraph", "neighbor_graph", "relative_bearing", "UNITS"]
 
@@ -97,38 +100,36 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
 
     ``positions``: (N, 3) (or (N, 2): z = 0) in metres; ``headings``: (N,) yaw
     in radians; ``ids``: (N,) robot ids used to order each row (default: the
-    row numbers).  A robot never sees itself; coincident robots see each
-    other at distance 0, azimuth 0, elevation 0.
+    row numbers; equal ids keep row order).  A robot never sees itself;
+    coincident robots see each other at distance 0, azimuth 0, elevation 0.
+    The values are those of :func:`relative_bearing` of ``positions[j] -
+    positions[i]`` with observer ``i``'s heading.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape (N, 3) or (N, 2), got {pos.shape}")
     if pos.shape[1] == 2:
         pos = np.column_stack([pos, np.zeros(pos.shape[0])])
-    if not np.all(np.isfinite(pos)):
+    if not np.isfinite(pos).all():
         raise ValueError("positions must be finite")
     n = pos.shape[0]
     if comm_range < 0:
         raise ValueError("comm_range must be >= 0")
-    head: Optional[NDArray[np.float64]] = None
+    cos_h: Optional[NDArray[np.float64]] = None
+    sin_h: Optional[NDArray[np.float64]] = None
     if headings is not None:
         head = np.asarray(headings, dtype=np.float64).reshape(-1)
         if head.shape[0] != n:
             raise ValueError(f"headings must have shape ({n},), got {np.shape(headings)}")
+        cos_h = np.cos(head)
+        sin_h = np.sin(head)
     key_ids = (np.arange(n, dtype=np.int64) if ids is None
-               else np.asarray(ids, dtype=np.int64).reshape(-1))
+               else np.ascontiguousarray(ids, dtype=np.int64).reshape(-1))
     if key_ids.shape[0] != n:
         raise ValueError("ids must have one entry per robot")
-    if n < 2:
-        pairs = np.empty((0, 2), dtype=np.int64)
-    else:
-        pairs = cKDTree(pos).query_pairs(float(comm_range), output_type="ndarray")
-    src = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.int64, copy=False)
-    dst = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64, copy=False)
-    order = np.argsort(src * 65536 + key_ids[dst], kind="stable")
-    src = src[order]
-    dst = dst[order]
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=ptr[1:])
-    dist, az, el = relative_bearing(pos[dst] - pos[src], None if head is None else head[src])
-    return NeighborGraph(ptr, dst.astype(np.int32), dist, az, el)
+    ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(
+        np.ascontiguousarray(pos), float(comm_range), key_ids, cos_h, sin_h)
+    az = np.arctan2(y, x)
+    az[az <= -np.pi] = np.pi
+    el = np.arctan2(z, horiz)
+    return NeighborGraph(ptr, indices, dist, az, el)

@@ -28,19 +28,19 @@
   X(void, bvm_out_pop, (bvm_vm *))                                                        \
   X(uint32_t, bvm_out_count, (const bvm_vm *))                                            \
   X(uint64_t, bvm_msg_rejected, (const bvm_vm *))                                         \
-  X(int, bvm_call_name, (bvm_vm *, const char *, int, const bvm_value *, bvm_value *))    \
+  X(int, bvm_call, (bvm_vm *, bvm_value, int, const bvm_value *, bvm_value *))             \
   X(bvm_state, bvm_get_state, (const bvm_vm *))                                           \
   X(bvm_module *, bvm_module_of, (const bvm_vm *))                                        \
   X(bvm_value, bvm_table_new, (bvm_vm *))                                                 \
   X(int, bvm_table_put, (bvm_vm *, bvm_value, bvm_value, bvm_value))                      \
-  X(int, bvm_table_put_field, (bvm_vm *, bvm_value, const char *, bvm_value))             \
+  X(int, bvm_table_get, (bvm_vm *, bvm_value, bvm_value, bvm_value *))                    \
   X(uint32_t, bvm_table_size, (bvm_value))                                                \
   X(uint32_t, bvm_table_entries, (bvm_value, bvm_value *, bvm_value *, uint32_t))         \
-  X(int, bvm_set_global, (bvm_vm *, const char *, bvm_value))                             \
   X(bvm_value, bvm_float, (float))                                                        \
   X(bvm_value, bvm_int, (int32_t))                                                        \
   X(bvm_value, bvm_nil, (void))                                                           \
   X(bvm_type, bvm_typeof, (bvm_value))                                                    \
+  X(const char *, bvm_type_name, (bvm_type))                                              \
   X(int32_t, bvm_int_of, (bvm_value))                                                     \
   X(float, bvm_float_of, (bvm_value))                                                     \
   X(const char *, bvm_string_data, (bvm_value, size_t *))                                 \
@@ -87,19 +87,19 @@ static int hub_api_complete(void) {
 #define bvm_out_pop (hub_api.bvm_out_pop)
 #define bvm_out_count (hub_api.bvm_out_count)
 #define bvm_msg_rejected (hub_api.bvm_msg_rejected)
-#define bvm_call_name (hub_api.bvm_call_name)
+#define bvm_call (hub_api.bvm_call)
 #define bvm_get_state (hub_api.bvm_get_state)
 #define bvm_module_of (hub_api.bvm_module_of)
 #define bvm_table_new (hub_api.bvm_table_new)
 #define bvm_table_put (hub_api.bvm_table_put)
-#define bvm_table_put_field (hub_api.bvm_table_put_field)
+#define bvm_table_get (hub_api.bvm_table_get)
 #define bvm_table_size (hub_api.bvm_table_size)
 #define bvm_table_entries (hub_api.bvm_table_entries)
-#define bvm_set_global (hub_api.bvm_set_global)
 #define bvm_float (hub_api.bvm_float)
 #define bvm_int (hub_api.bvm_int)
 #define bvm_nil (hub_api.bvm_nil)
 #define bvm_typeof (hub_api.bvm_typeof)
+#define bvm_type_name (hub_api.bvm_type_name)
 #define bvm_int_of (hub_api.bvm_int_of)
 #define bvm_float_of (hub_api.bvm_float_of)
 #define bvm_string_data (hub_api.bvm_string_data)
