@@ -1,6 +1,6 @@
-"""neighbor_graph (the C cell-grid kernel) against the cKDTree + numpy
-formulation it replaced: the same pairs, in the same order, with bit-identical
-distance, azimuth and elevation."""
+"""neighbor_graph (cKDTree pairs, rows built by the C kernel) against the
+all-numpy formulation it replaced: the same pairs, in the same order, with
+bit-identical distance, azimuth and elevation."""
 from __future__ import annotations
 
 import math
@@ -123,3 +123,15 @@ def test_equal_ids_keep_row_order() -> None:
 def test_infinite_positions_are_rejected() -> None:
     with pytest.raises(ValueError, match="must be finite"):
         neighbor_graph(np.array([[0.0, 0, 0], [np.inf, 0, 0]]), 1.0)
+
+
+def test_kernel_rejects_bad_pairs() -> None:
+    from pybuzz.hub import _geometry
+
+    pos = np.zeros((3, 3))
+    ids = np.arange(3, dtype=np.int64)
+    for bad in ([[0, 3]], [[-1, 0]], [[1, 1]]):
+        with pytest.raises(ValueError, match="pairs must be distinct rows"):
+            _geometry.neighbor_lists(pos, np.array(bad, dtype=np.int64), ids)
+    with pytest.raises(ValueError, match="pairs must have shape"):
+        _geometry.neighbor_lists(pos, np.zeros((2, 3), dtype=np.int64), ids)

@@ -1,11 +1,10 @@
 """Who is in range of whom, and where each neighbour is in the observer's frame.
 
 :func:`neighbor_graph` finds the pairs of robots within communication range
-(a cell grid in C, :mod:`pybuzz.hub._geometry`; the same pairs as
-:meth:`scipy.spatial.cKDTree.query_pairs`) and returns them as a CSR
-adjacency (row ``i``: the robots robot ``i`` sees, sorted by robot id) with,
-for every entry, the quantities a range-and-bearing sensor reports
-(reference 6.3):
+with :class:`scipy.spatial.cKDTree` and returns them as a CSR adjacency
+(row ``i``: the robots robot ``i`` sees, sorted by robot id; built in C by
+:mod:`pybuzz.hub._geometry`) with, for every entry, the quantities a
+range-and-bearing sensor reports (reference 6.3):
 
 * ``distance`` -- Euclidean distance (metres, the unit of the positions);
 * ``azimuth`` -- angle in the observer's horizontal (XY) plane,
@@ -22,6 +21,7 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 
 from . import _geometry
 
@@ -127,8 +127,13 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
                else np.ascontiguousarray(ids, dtype=np.int64).reshape(-1))
     if key_ids.shape[0] != n:
         raise ValueError("ids must have one entry per robot")
-    ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(
-        np.ascontiguousarray(pos), float(comm_range), key_ids, cos_h, sin_h)
+    pos = np.ascontiguousarray(pos)
+    if n < 2:
+        pairs = np.empty((0, 2), dtype=np.int64)
+    else:
+        pairs = np.ascontiguousarray(
+            cKDTree(pos).query_pairs(float(comm_range), output_type="ndarray"), dtype=np.int64)
+    ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(pos, pairs, key_ids, cos_h, sin_h)
     az = np.arctan2(y, x)
     az[az <= -np.pi] = np.pi
     el = np.arctan2(z, horiz)
