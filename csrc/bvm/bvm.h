@@ -184,6 +184,9 @@ uint32_t bvm_string_id(bvm_value s);
  * with equal value are one entry; iteration visits 10 buckets in order and
  * entries in insertion order inside a bucket. */
 bvm_value bvm_table_new(bvm_vm *vm);
+/* A new table for about n entries (a size hint: up to 8 entries are then
+ * stored in the table's own allocation; any number can be stored). */
+bvm_value bvm_table_new_sized(bvm_vm *vm, uint32_t n);
 /* t[k] = v; v nil deletes; a closure value is stored bound to t (3.8).
  * Errors: non-table t, invalid key. */
 int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);

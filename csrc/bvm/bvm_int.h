@@ -103,7 +103,7 @@ enum {
 /* Entries of the recent-string cache, and the longest string it keeps. */
 #define BVMS_NCACHE 32u
 #define BVMS_CACHE_MAXLEN 24u
-#define BVMA_NCLASS 16u
+#define BVMA_NCLASS 20u
 #define BVMA_MAX (BVMA_GRAN * BVMA_NCLASS)
 
 typedef struct bvm_frame {
@@ -242,6 +242,9 @@ int bvmS_cmp(const bvm_str *a, const bvm_str *b);
 
 /* ------------------------------------------------------------ tables */
 bvm_table *bvmH_new(bvm_vm *vm);
+/* A table with inline room for n entries (at least BVMH_MINCAP; more than
+ * BVMH_MAXCAP entries make it large anyway: BVMH_MINCAP then). */
+bvm_table *bvmH_new_cap(bvm_vm *vm, uint32_t n);
 void bvmH_free(bvm_vm *vm, bvm_table *t);
 /* 1 if k is a valid key (int, float, string), else raises the key error
  * "type mismatch: a <type> value can't be used as table key" and returns 0. */
@@ -308,7 +311,7 @@ int32_t bvmH_touch(bvm_table *t, int32_t i);
 static inline int bvmH_islast(const bvm_table *t, int32_t i) {
   if (bvmH_issmall(t))
     return (uint32_t)i + 1u >= t->count || t->node[i + 1].bucket != t->node[i].bucket;
-  return t->u.lists.btail[t->node[i].bucket] == i;
+  return bvmH_btail(t)[t->node[i].bucket] == i;
 }
 /* Delete entry i. */
 void bvmH_delnode(bvm_table *t, int32_t i);

@@ -450,7 +450,7 @@ static int decode(bvm_vm *vm, sw_reader *r, bvm_value *out, int depth) {
       if (!sw_read_u8(r, &n)) return 0;
       /* each entry needs at least two bytes */
       if ((size_t)n * 2 > r->len - r->pos) return 0;
-      tab = bvm_table_new(vm);
+      tab = bvm_table_new_sized(vm, n);
       if (bvm_typeof(tab) != BVM_TTABLE) return -1;
       for (i = 0; i < n; i++) {
         bvm_value k, v;

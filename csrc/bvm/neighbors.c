@@ -440,7 +440,7 @@ int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *
     return bvm_raise(vm, BVM_ERR_STATE, "neighbour arrays missing");
   np = nb_name(vm, &st->n_poses, "poses");
   if (bvm_typeof(np) != BVM_TSTRING) return sw_fail(vm);
-  p = bvm_table_new(vm);
+  p = bvm_table_new_sized(vm, n);
   if (bvm_typeof(p) != BVM_TTABLE) return sw_fail(vm);
   if ((rc = bvm_table_put(vm, t, np, p)) != BVM_OK) return rc;
   if (n == 0) return BVM_OK;

@@ -49,36 +49,37 @@ typedef struct bvm_tnode {
 } bvm_tnode;
 
 #define BVMH_NBUCKETS 10
-/* Entries a small table holds inline. */
-#define BVMH_SMALL 4
+/* Inline entries of a small table: at least BVMH_MINCAP (their room holds
+ * the bucket lists once the table is large), at most BVMH_MAXCAP, 4 unless
+ * the creator knows better. */
+#define BVMH_MINCAP 3
+#define BVMH_MAXCAP 8
+#define BVMH_DEFCAP 4
 
-/* A table is small (hidx == NULL) until its fifth entry: its entries live
- * inline in u.inl, packed in iteration order (bucket, then insertion), and
- * are found by a linear scan -- one allocation, no index, no lists.  The
- * fifth insertion makes it large for good: a separate entry array with a
- * chained hash index (hidx) and the ten bucket lists in u.lists (the
- * inline entries are no longer used). */
+/* A table is small (hidx == NULL) while its entries fit inline: they live
+ * in inl[0 .. icap), packed in iteration order (bucket, then insertion),
+ * and are found by a linear scan -- one allocation, no index, no lists.
+ * One more entry makes it large for good: a separate entry array with a
+ * chained hash index (hidx), and the ten bucket lists in the inline room
+ * (bvmH_bhead/bvmH_btail; the inline entries are no longer used). */
 typedef struct bvm_table {
   bvm_gcobj hdr;
   bvm_gcobj *gclist;    /* gray list */
-  bvm_tnode *node;      /* ncap entries (u.inl when small) */
+  bvm_tnode *node;      /* ncap entries (inl when small) */
   int32_t *hidx;        /* hmask+1 chain heads, -1 empty; NULL: small table */
   uint32_t count;       /* live entries */
-  uint32_t ncap;        /* allocated entries (power of 2) */
+  uint32_t ncap;        /* allocated entries (icap when small, else a power of 2) */
   uint32_t nused;       /* entries handed out from the top (high-water mark; count when small) */
   uint32_t hmask;
   int32_t freelist;     /* chain of free entries through hnext (large) */
   int32_t nannode;      /* the entry whose key is NaN, -1 if none (large) */
-  uint32_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
-  union {
-    bvm_tnode inl[BVMH_SMALL];
-    struct {
-      int32_t bhead[BVMH_NBUCKETS];
-      int32_t btail[BVMH_NBUCKETS];
-    } lists;
-  } u;
+  uint16_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
+  uint16_t icap;        /* inline entries allocated with the table */
+  bvm_tnode inl[];      /* icap entries */
 } bvm_table;
 
+#define bvmH_bhead(t) ((int32_t *)(void *)(t)->inl)
+#define bvmH_btail(t) ((int32_t *)(void *)(t)->inl + BVMH_NBUCKETS)
 #define bvmH_issmall(t) ((t)->hidx == NULL)
 
 #define bvmH_val(t) bvmV_mkptr((t), BVMV_TTABLE)

@@ -74,7 +74,7 @@ int sw_poses_fill(bvm_vm *vm, bvm_value poses, uint32_t n, const uint16_t *ids,
   bvm_table *p = bvmH_of(poses);
   uint32_t i;
   for (i = 0; i < n; i++) {
-    bvm_table *e = bvmH_new(vm);
+    bvm_table *e = bvmH_new_cap(vm, 3);
     if (e == NULL) return sw_fail(vm);
     if (bvmH_set(vm, p, bvmV_mkint((int32_t)ids[i]), bvmH_val(e)) != BVM_OK ||
         bvmH_set(vm, e, nd, bvmV_mkfloat(dist[i])) != BVM_OK ||

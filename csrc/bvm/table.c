@@ -58,14 +58,24 @@ static inline int numeq(bvm_value a, bvm_value b) {
 
 static inline int isnankey(bvm_value k) { return bvmV_isfloat(k) && isnan(bvmV_tofloat(k)); }
 
-bvm_table *bvmH_new(bvm_vm *vm) {
-  bvm_table *t = (bvm_table *)bvmA_newobj(vm, BVMV_TTABLE, sizeof(bvm_table));
+static inline size_t table_size(uint32_t icap) {
+  return sizeof(bvm_table) + (size_t)icap * sizeof(bvm_tnode);
+}
+
+bvm_table *bvmH_new(bvm_vm *vm) { return bvmH_new_cap(vm, BVMH_DEFCAP); }
+
+bvm_table *bvmH_new_cap(bvm_vm *vm, uint32_t n) {
+  /* more than BVMH_MAXCAP: large from the start, the inline room only
+   * holds the bucket lists */
+  uint32_t icap = (n < BVMH_MINCAP || n > BVMH_MAXCAP) ? BVMH_MINCAP : n;
+  bvm_table *t = (bvm_table *)bvmA_newobj(vm, BVMV_TTABLE, table_size(icap));
   if (t == NULL) return NULL;
   t->gclist = NULL;
-  t->node = t->u.inl;
+  t->node = t->inl;
   t->hidx = NULL;
   t->count = 0;
-  t->ncap = BVMH_SMALL;
+  t->ncap = icap;
+  t->icap = (uint16_t)icap;
   t->nused = 0;
   t->hmask = 0;
   t->freelist = -1;
@@ -74,15 +84,15 @@ bvm_table *bvmH_new(bvm_vm *vm) {
   /* inline entries past count have absent keys (GLOAD/GSTORE probe cached
    * indices by key) */
   {
-    int j;
-    for (j = 0; j < BVMH_SMALL; j++) t->u.inl[j].key = BVMV_ABSENT;
+    uint32_t j;
+    for (j = 0; j < icap; j++) t->inl[j].key = BVMV_ABSENT;
   }
   return t;
 }
 
 size_t bvmH_memsize(const bvm_table *t) {
-  if (bvmH_issmall(t)) return sizeof(bvm_table);
-  return sizeof(bvm_table) + (size_t)t->ncap * sizeof(bvm_tnode) +
+  if (bvmH_issmall(t)) return table_size(t->icap);
+  return table_size(t->icap) + (size_t)t->ncap * sizeof(bvm_tnode) +
          (size_t)(t->hmask + 1) * sizeof(int32_t);
 }
 
@@ -91,7 +101,7 @@ void bvmH_free(bvm_vm *vm, bvm_table *t) {
     bvmA_free(vm, t->node, (size_t)t->ncap * sizeof(bvm_tnode));
     bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
   }
-  bvmA_free(vm, t, sizeof(bvm_table));
+  bvmA_free(vm, t, table_size(t->icap));
 }
 
 int bvmH_checkkey(bvm_vm *vm, bvm_value k) {
@@ -104,7 +114,7 @@ int bvmH_checkkey(bvm_vm *vm, bvm_value k) {
 
 static int32_t nanfind(const bvm_table *t) {
   int32_t i;
-  for (i = t->u.lists.bhead[0]; i >= 0; i = t->node[i].onext) {
+  for (i = bvmH_bhead(t)[0]; i >= 0; i = t->node[i].onext) {
     if (bvmV_isnum(t->node[i].key)) return i;
   }
   return -1;
@@ -165,7 +175,7 @@ int32_t bvmH_find_slow(const bvm_table *t, bvm_value k) {
   }
   if (!several) return first;
   /* rare: several entries compare equal; the first in bucket order wins */
-  for (i = t->u.lists.bhead[b]; i >= 0; i = t->node[i].onext) {
+  for (i = bvmH_bhead(t)[b]; i >= 0; i = t->node[i].onext) {
     const bvm_tnode *n = &t->node[i];
     if (i == t->nannode || (!bvmV_isstring(n->key) && numeq(n->key, k))) return i;
   }
@@ -195,23 +205,23 @@ static void order_unlink(bvm_table *t, int32_t i) {
   if (n->oprev >= 0)
     t->node[n->oprev].onext = n->onext;
   else
-    t->u.lists.bhead[n->bucket] = n->onext;
+    bvmH_bhead(t)[n->bucket] = n->onext;
   if (n->onext >= 0)
     t->node[n->onext].oprev = n->oprev;
   else
-    t->u.lists.btail[n->bucket] = n->oprev;
+    bvmH_btail(t)[n->bucket] = n->oprev;
 }
 
 static void order_append(bvm_table *t, int32_t i) {
   bvm_tnode *n = &t->node[i];
   uint32_t b = n->bucket;
   n->onext = -1;
-  n->oprev = t->u.lists.btail[b];
-  if (t->u.lists.btail[b] >= 0)
-    t->node[t->u.lists.btail[b]].onext = i;
+  n->oprev = bvmH_btail(t)[b];
+  if (bvmH_btail(t)[b] >= 0)
+    t->node[bvmH_btail(t)[b]].onext = i;
   else
-    t->u.lists.bhead[b] = i;
-  t->u.lists.btail[b] = i;
+    bvmH_bhead(t)[b] = i;
+  bvmH_btail(t)[b] = i;
 }
 
 /* Small table: entry i goes to the end of its bucket's run; its new index. */
@@ -228,7 +238,7 @@ static int32_t small_touch(bvm_table *t, int32_t i) {
 
 int32_t bvmH_touch(bvm_table *t, int32_t i) {
   if (bvmH_issmall(t)) return small_touch(t, i);
-  if (t->u.lists.btail[t->node[i].bucket] != i) {
+  if (bvmH_btail(t)[t->node[i].bucket] != i) {
     order_unlink(t, i);
     order_append(t, i);
   }
@@ -257,13 +267,14 @@ void bvmH_delnode(bvm_table *t, int32_t i) {
   t->count--;
 }
 
-/* A full small table becomes large: 2 * BVMH_SMALL entries, the entries
+/* A full small table becomes large: 8 entries or more, the entries
  * keep their indices (they were in iteration order, and are appended to
  * their buckets' lists in that order). */
 static int make_large(bvm_vm *vm, bvm_table *t) {
-  uint32_t ncap = 2 * BVMH_SMALL, j;
+  uint32_t ncap = 8, j;
   bvm_tnode *nn;
   int32_t *nh;
+  while (ncap < 2 * t->count) ncap *= 2;
   nh = (int32_t *)bvmA_new(vm, (size_t)ncap * sizeof(int32_t));
   if (nh == NULL) return BVM_ERR_MEMORY;
   nn = (bvm_tnode *)bvmA_new(vm, (size_t)ncap * sizeof(bvm_tnode));
@@ -271,7 +282,7 @@ static int make_large(bvm_vm *vm, bvm_table *t) {
     bvmA_free(vm, nh, (size_t)ncap * sizeof(int32_t));
     return BVM_ERR_MEMORY;
   }
-  memcpy(nn, t->u.inl, (size_t)t->count * sizeof(bvm_tnode));
+  memcpy(nn, t->inl, (size_t)t->count * sizeof(bvm_tnode));
   for (j = t->count; j < ncap; j++) {
     nn[j].key = BVMV_ABSENT;
     nn[j].val = BVMV_NIL;
@@ -285,8 +296,8 @@ static int make_large(bvm_vm *vm, bvm_table *t) {
   t->freelist = -1;
   t->nannode = -1;
   for (j = 0; j < BVMH_NBUCKETS; j++) {
-    t->u.lists.bhead[j] = -1;
-    t->u.lists.btail[j] = -1;
+    bvmH_bhead(t)[j] = -1;
+    bvmH_btail(t)[j] = -1;
   }
   for (j = 0; j < t->count; j++) {
     if (isnankey(nn[j].key)) {
@@ -380,7 +391,7 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
         return BVM_OK;
       }
     }
-    if (t->count < BVMH_SMALL) {
+    if (t->count < t->ncap) {
       i = small_insert(t, k, v, bvmV_isstring(k) ? bvmS_of(k)->id % 10u : bvmH_bucket(k));
       if (idx) *idx = i;
       return BVM_OK;
@@ -401,7 +412,7 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
   b = bvmH_bucket(k);
   if (bvmV_isfloat(k)) t->hasfloat = 1;
   if (bvmH_issmall(t)) {
-    if (t->count < BVMH_SMALL) {
+    if (t->count < t->ncap) {
       i = small_insert(t, k, v, b);
       if (idx) *idx = i;
       return BVM_OK;
@@ -446,7 +457,7 @@ int32_t bvmH_first(const bvm_table *t) {
   if (t->count == 0) return -1;
   if (bvmH_issmall(t)) return 0;
   for (b = 0; b < BVMH_NBUCKETS; b++)
-    if (t->u.lists.bhead[b] >= 0) return t->u.lists.bhead[b];
+    if (bvmH_bhead(t)[b] >= 0) return bvmH_bhead(t)[b];
   return -1;
 }
 
@@ -455,13 +466,18 @@ int32_t bvmH_next(const bvm_table *t, int32_t i) {
   if (bvmH_issmall(t)) return (uint32_t)i + 1u < t->count ? i + 1 : -1;
   if (t->node[i].onext >= 0) return t->node[i].onext;
   for (b = t->node[i].bucket + 1; b < BVMH_NBUCKETS; b++)
-    if (t->u.lists.bhead[b] >= 0) return t->u.lists.bhead[b];
+    if (bvmH_bhead(t)[b] >= 0) return bvmH_bhead(t)[b];
   return -1;
 }
 
 /* ------------------------------------------------------------ public */
 bvm_value bvm_table_new(bvm_vm *vm) {
   bvm_table *t = bvmH_new(vm);
+  return t == NULL ? BVMV_NIL : bvmH_val(t);
+}
+
+bvm_value bvm_table_new_sized(bvm_vm *vm, uint32_t n) {
+  bvm_table *t = bvmH_new_cap(vm, n);
   return t == NULL ? BVMV_NIL : bvmH_val(t);
 }
 

@@ -100,6 +100,7 @@ cdef extern from "bvm.h":
     uint32_t bvm_string_id(bvm_value s)
 
     bvm_value bvm_table_new(bvm_vm *vm)
+    bvm_value bvm_table_new_sized(bvm_vm *vm, uint32_t n)
     int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v)
     int bvm_table_put_raw(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v)
     int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out)

@@ -143,7 +143,11 @@ static int model_eq(bvm_value a, bvm_value b) {
     return x == y;
   }
 }
-static void test_table_model(void) {
+/* Random stores and deletes against a model of the reference's buckets.
+ * small != 0: a new table (random size hint) every 11 rounds, checked
+ * every round, so that small tables, their growth into large ones and
+ * every size hint are exercised. */
+static void table_model_run(int small) {
   bvm_vm *vm = bvm_new(1);
   static kv model[10][800];
   int mn[10] = {0}, round, ok = 1;
@@ -160,6 +164,12 @@ static void test_table_model(void) {
     uint32_t r = rnd() % 100, b;
     bvm_value k, v;
     int j, found = -1;
+    if (small && round % 11 == 0) {
+      bvm_unref(vm, ref);
+      t = bvm_table_new_sized(vm, rnd() % 12);
+      ref = bvm_ref(vm, t);
+      for (b = 0; b < 10; b++) mn[b] = 0;
+    }
     if (r < 35)
       k = bvm_int((int32_t)(rnd() % 61) - 30);
     else if (r < 40) /* large ints: several round to one float32 */
@@ -186,7 +196,7 @@ static void test_table_model(void) {
       mn[b]++;
     }
     if (bvm_table_put(vm, t, k, v) != 0) ok = 0;
-    if (round % 97 == 0 || round == 19999) {
+    if (small || round % 97 == 0 || round == 19999) {
       bvm_value ks[800], vs[800];
       uint32_t n = bvm_table_entries(t, ks, vs, 800), p = 0;
       for (b = 0; b < 10; b++)
@@ -215,6 +225,11 @@ static void test_table_model(void) {
   CHECK(ok);
   bvm_unref(vm, ref);
   bvm_free(vm);
+}
+
+static void test_table_model(void) {
+  table_model_run(0);
+  table_model_run(1);
 }
 
 static void test_strings(void) {

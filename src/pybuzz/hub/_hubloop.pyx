@@ -804,9 +804,9 @@ cdef int _put_pose(bvm_vm *vm, const bvm_value *nm, double x, double y, double z
     """
     cdef bvm_value tp, tpos, tori
     cdef int rc
-    tp = bvm_table_new(vm)
-    tpos = bvm_table_new(vm)
-    tori = bvm_table_new(vm)
+    tp = bvm_table_new_sized(vm, 2)
+    tpos = bvm_table_new_sized(vm, 3)
+    tori = bvm_table_new_sized(vm, 3)
     if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
             bvm_typeof(tori) != BVM_TTABLE:
         return BVM_ERR_MEMORY

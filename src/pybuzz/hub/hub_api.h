@@ -32,6 +32,7 @@
   X(bvm_state, bvm_get_state, (const bvm_vm *))                                           \
   X(bvm_module *, bvm_module_of, (const bvm_vm *))                                        \
   X(bvm_value, bvm_table_new, (bvm_vm *))                                                 \
+  X(bvm_value, bvm_table_new_sized, (bvm_vm *, uint32_t))                                 \
   X(int, bvm_table_put, (bvm_vm *, bvm_value, bvm_value, bvm_value))                      \
   X(int, bvm_table_get, (bvm_vm *, bvm_value, bvm_value, bvm_value *))                    \
   X(uint32_t, bvm_table_size, (bvm_value))                                                \
@@ -91,6 +92,7 @@ static int hub_api_complete(void) {
 #define bvm_get_state (hub_api.bvm_get_state)
 #define bvm_module_of (hub_api.bvm_module_of)
 #define bvm_table_new (hub_api.bvm_table_new)
+#define bvm_table_new_sized (hub_api.bvm_table_new_sized)
 #define bvm_table_put (hub_api.bvm_table_put)
 #define bvm_table_get (hub_api.bvm_table_get)
 #define bvm_table_size (hub_api.bvm_table_size)
