@@ -137,6 +137,17 @@ def test_pose_can_be_turned_off():
     assert "p" not in vm.globals
 
 
+def test_pose_is_built_only_for_scripts_that_name_it():
+    hub = pybuzz.CommHub(comm_range=1.0)
+    without, = hub.spawn([1], "function init() {}\nfunction step() {}")
+    with_pose, = hub.spawn([2], "function init() {}\nfunction step() {}\n"
+                                "function never() { return pose }")
+    hub.step(np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]))
+    assert "pose" not in without.globals
+    assert with_pose.globals["pose"]["position"] == {"x": 4.0, "y": 5.0, "z": 6.0}
+    hub.close()
+
+
 @pytest.mark.parametrize("script, message", [
     ("function init() {}", "type mismatch: cannot find function 'step()'"),
     ("function init() {}\nstep = 3",

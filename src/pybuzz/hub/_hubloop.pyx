@@ -145,6 +145,8 @@ cdef class Recorder:
     interned and pinned in the VM the first time they are needed.
     """
     cdef public list calls
+    #: build the ``pose`` tables for this robot (False: its code never names ``pose``)
+    cdef public bint publish_pose
     cdef BuzzVM vm
     cdef bint detached
     cdef bint have_pose_names       # names[0 .. N_POSE_NAMES-1] are pinned
@@ -155,6 +157,7 @@ cdef class Recorder:
         self.vm = vm
         self.calls = []
         self.detached = False
+        self.publish_pose = True
         self.have_pose_names = False
         self.have_step_name = False
 
@@ -744,8 +747,8 @@ cdef class HubLoop:
             rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
             # 4. host sensor globals
             if have_pose:
-                rc = rec.pose_names(vm)
-                if rc == BVM_OK:
+                rc = rec.pose_names(vm)      # registered either way: same string ids
+                if rc == BVM_OK and rec.publish_pose:
                     rc = _put_pose(vm, rec.names, pz[k, 0], pz[k, 1], pz[k, 2],
                                    pz[k, 3], pz[k, 4], pz[k, 5])
                 if rc != BVM_OK:

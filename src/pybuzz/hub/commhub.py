@@ -94,6 +94,9 @@ class CommHub:
     pose:
         Publish the global ``pose = {.position = {.x, .y, .z}, .orientation
         = {.yaw, .pitch, .roll}}`` before each ``step()`` (reference 7.4).
+        The tables are only built for scripts that name ``pose`` somewhere
+        (no other code can read them); the names are registered in every
+        VM all the same, so string identifiers do not depend on it.
     log:
         ``log(robot_id, line)`` for the robots made by :meth:`spawn`;
         default: ``"[R<id>] line"`` on standard output.
@@ -119,6 +122,7 @@ class CommHub:
         self._in_flight: deque[Any] = deque()
         self._injected: list[tuple[int, int, bytes]] = []
         self._module_cache: dict[Any, Any] = {}
+        self._pose_by_code: dict[bytes, bool] = {}
         #: every robot failure, in order
         self.errors: list[RobotError] = []
         #: messages removed for never fitting the budget: (step, robot id, bytes, kind)
@@ -181,6 +185,7 @@ class CommHub:
         if rid in self._by_id:
             raise ValueError(f"robot id {rid} is already in the hub")
         rec = _hubloop.Recorder(vm)
+        rec.publish_pose = self._names_pose(vm.bytecode)
         robot = _Robot(vm, rid, rec)
         self._robots.append(robot)
         self._by_id[rid] = robot
@@ -431,6 +436,16 @@ class CommHub:
             return lambda line: user(rid, line)
         prefix = f"[R{rid}] "
         return lambda line: sys.stdout.write(prefix + line + "\n")
+
+    def _names_pose(self, bytecode: bytes) -> bool:
+        """Does the module's string table hold ``pose`` (can its code read the global)?"""
+        known = self._pose_by_code.get(bytecode)
+        if known is None:
+            from ..compiler.bytecode import Module
+
+            known = b"pose" in Module.from_bytes(bytecode).strings
+            self._pose_by_code[bytecode] = known
+        return known
 
     def _module_for(self, script: Any, include_path: Any) -> Any:
         from .._bvm import BuzzModule, BuzzVM
