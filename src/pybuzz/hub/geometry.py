@@ -131,8 +131,11 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
     if n < 2:
         pairs = np.empty((0, 2), dtype=np.int64)
     else:
+        # a midpoint-split tree builds faster and finds the same pairs (each
+        # candidate is tested exactly); rows are sorted by id afterwards
+        tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)
         pairs = np.ascontiguousarray(
-            cKDTree(pos).query_pairs(float(comm_range), output_type="ndarray"), dtype=np.int64)
+            tree.query_pairs(float(comm_range), output_type="ndarray"), dtype=np.int64)
     ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(pos, pairs, key_ids, cos_h, sin_h)
     az = np.arctan2(y, x)
     az[az <= -np.pi] = np.pi
