@@ -194,6 +194,10 @@ int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
  * map()/clone() results do. */
 int bvm_table_put_raw(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out);
+/* bvm_table_get for a key looked up again and again in the same table (the
+ * host's step(), a library's field): *hint remembers where the entry was
+ * (start it at 0) and is tried first, which spares the hash index. */
+int bvm_table_get_hint(bvm_vm *vm, bvm_value t, bvm_value k, uint32_t *hint, bvm_value *out);
 int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v);
 bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field); /* nil if missing */
 uint32_t bvm_table_size(bvm_value t);

@@ -42,6 +42,9 @@ typedef struct {
   bvm_value listeners; /* topic string -> closure (stored raw), nil until used */
   bvm_value names[NB__N];
   bvm_value n_neighbors, n_poses, n_distance, n_azimuth, n_elevation;
+  /* where the last lookups found `neighbors` (globals), `poses` (the
+   * neighbour structure) and a topic's listener (bvm_table_get_hint) */
+  uint32_t h_neighbors, h_poses, h_listener;
 } nb_state;
 
 static void nb_mark(bvm_vm *vm, void *p) {
@@ -70,6 +73,7 @@ static nb_state *nb_get_state(bvm_vm *vm) {
   for (i = 0; i < NB__N; i++) st->names[i] = bvm_nil();
   st->n_neighbors = st->n_poses = bvm_nil();
   st->n_distance = st->n_azimuth = st->n_elevation = bvm_nil();
+  st->h_neighbors = st->h_poses = st->h_listener = 0;
   if (bvm_ext_set(vm, BVM_EXT_NEIGHBORS, st, &nb_ops) != BVM_OK) {
     bvm_alloc(vm, st, sizeof(nb_state), 0);
     return NULL;
@@ -93,7 +97,7 @@ static bvm_value poses_of(bvm_vm *vm, nb_state *st, bvm_value self) {
   if (bvm_typeof(self) != BVM_TTABLE) return p;
   n = nb_name(vm, &st->n_poses, "poses");
   if (bvm_typeof(n) != BVM_TSTRING) return p;
-  if (bvm_table_get(vm, self, n, &p) != BVM_OK) return bvm_nil();
+  if (bvm_table_get_hint(vm, self, n, &st->h_poses, &p) != BVM_OK) return bvm_nil();
   return bvm_typeof(p) == BVM_TTABLE ? p : bvm_nil();
 }
 
@@ -367,7 +371,8 @@ int sw_listener_dispatch(bvm_vm *vm, bvm_value topic, bvm_value value, uint16_t 
   bvm_value f = bvm_nil(), a[3];
   int rc;
   if (st == NULL || bvm_typeof(st->listeners) != BVM_TTABLE) return BVM_OK;
-  if ((rc = bvm_table_get(vm, st->listeners, topic, &f)) != BVM_OK) return rc;
+  if ((rc = bvm_table_get_hint(vm, st->listeners, topic, &st->h_listener, &f)) != BVM_OK)
+    return rc;
   if (bvm_typeof(f) != BVM_TCLOSURE) return BVM_OK; /* no listener: dropped */
   a[0] = topic;
   a[1] = value;
@@ -384,7 +389,8 @@ static int global_neighbors(bvm_vm *vm, nb_state *st, bvm_value *out) {
   if (s == BVM_STATE_NOCODE) return bvm_raise(vm, BVM_ERR_STATE, "no code loaded");
   t = nb_name(vm, &st->n_neighbors, "neighbors");
   if (bvm_typeof(t) != BVM_TSTRING) return sw_fail(vm);
-  if (bvm_table_get(vm, bvm_globals_table(vm), t, &t) != BVM_OK) return sw_fail(vm);
+  if (bvm_table_get_hint(vm, bvm_globals_table(vm), t, &st->h_neighbors, &t) != BVM_OK)
+    return sw_fail(vm);
   if (bvm_typeof(t) != BVM_TTABLE) return sw_expect(vm, t, BVM_TTABLE, "table");
   *out = t;
   return BVM_OK;

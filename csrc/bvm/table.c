@@ -508,6 +508,26 @@ int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out) {
   return BVM_OK;
 }
 
+int bvm_table_get_hint(bvm_vm *vm, bvm_value t, bvm_value k, uint32_t *hint, bvm_value *out) {
+  const bvm_table *h;
+  int32_t i;
+  if (!bvmV_istable(t) || hint == NULL) return bvm_table_get(vm, t, k, out);
+  h = bvmH_of(t);
+  if (*hint < h->nused && h->node[*hint].key == k && bvmV_isstring(k)) {
+    /* a string key is its entry's only match (identity) */
+    if (out) *out = h->node[*hint].val;
+    return BVM_OK;
+  }
+  if (out) *out = BVMV_NIL;
+  if (!bvmH_checkkey(vm, k)) return BVM_ERR_TYPE;
+  i = bvmH_find(h, k);
+  if (i >= 0) {
+    *hint = (uint32_t)i;
+    if (out) *out = h->node[i].val;
+  }
+  return BVM_OK;
+}
+
 int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v) {
   bvm_str *s;
   if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);

@@ -104,6 +104,7 @@ cdef extern from "bvm.h":
     int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v)
     int bvm_table_put_raw(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v)
     int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out)
+    int bvm_table_get_hint(bvm_vm *vm, bvm_value t, bvm_value k, uint32_t *hint, bvm_value *out)
     int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v)
     bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field)
     uint32_t bvm_table_size(bvm_value t)

@@ -232,6 +232,38 @@ static void test_table_model(void) {
   table_model_run(1);
 }
 
+/* bvm_table_get_hint: the same answers as bvm_table_get, whatever the hint. */
+static void test_table_hint(void) {
+  bvm_vm *vm = bvm_new(1);
+  bvm_value t = bvm_table_new(vm), k[12], got, want;
+  uint32_t hint = 0, wild = 1000;
+  int i, ok = 1;
+  char name[16];
+  bvm_ref(vm, t);
+  for (i = 0; i < 12; i++) {
+    snprintf(name, sizeof name, "h%d", i);
+    k[i] = bvm_cstring(vm, name);
+    bvm_ref(vm, k[i]);
+  }
+  for (i = 0; i < 400 && ok; i++) {
+    int a = (int)(rnd() % 12), b = (int)(rnd() % 12);
+    bvm_table_put(vm, t, k[a], (rnd() % 3) ? bvm_int(i) : bvm_nil()); /* grows, deletes */
+    if (i % 50 == 0) bvm_table_put(vm, t, bvm_float(1.5f), bvm_int(i));
+    CHECK(bvm_table_get_hint(vm, t, k[b], &hint, &got) == 0);
+    bvm_table_get(vm, t, k[b], &want);
+    if (got != want) ok = 0;
+    wild = rnd() % 20; /* any hint, valid or not */
+    CHECK(bvm_table_get_hint(vm, t, k[b], &wild, &got) == 0);
+    if (got != want) ok = 0;
+    CHECK(bvm_table_get_hint(vm, t, bvm_int(1), &wild, &got) == 0);
+    bvm_table_get(vm, t, bvm_int(1), &want);
+    if (got != want) ok = 0;
+  }
+  CHECK(ok);
+  CHECK(bvm_table_get_hint(vm, t, bvm_nil(), &hint, &got) != 0); /* invalid key */
+  bvm_free(vm);
+}
+
 static void test_strings(void) {
   bvm_vm *vm = bvm_new(1);
   bvm_value a = bvm_cstring(vm, "a"), b = bvm_cstring(vm, "b");
@@ -472,6 +504,7 @@ int main(int argc, char **argv) {
   const char *dir = argc > 1 ? argv[1] : ".";
   test_tables();
   test_table_model();
+  test_table_hint();
   test_strings();
   test_compare();
   test_calls(dir);

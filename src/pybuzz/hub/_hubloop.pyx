@@ -151,6 +151,7 @@ cdef class Recorder:
     cdef bint detached
     cdef bint have_pose_names       # names[0 .. N_POSE_NAMES-1] are pinned
     cdef bint have_step_name        # names[NAME_STEP] is pinned
+    cdef uint32_t step_hint         # where step was found in the globals
     cdef bvm_value names[N_NAMES]
 
     def __cinit__(self, BuzzVM vm):
@@ -160,6 +161,7 @@ cdef class Recorder:
         self.publish_pose = True
         self.have_pose_names = False
         self.have_step_name = False
+        self.step_hint = 0
 
     def register(self, name):
         """Register ``name`` in the VM as a recording native (VM must be loaded)."""
@@ -759,7 +761,7 @@ cdef class HubLoop:
             self._enter(bv)
             rc = rec.step_name(vm)
             if rc == BVM_OK:
-                rc = _call_step(vm, rec.names[NAME_STEP])
+                rc = _call_step(vm, rec.names[NAME_STEP], &rec.step_hint)
             if not self._left_ok(bv, vm, rc):
                 vm_acc += _now() - t0
                 self._fail(k, STAGE_STEP, rc)
@@ -833,12 +835,12 @@ cdef int _put_pose(bvm_vm *vm, const bvm_value *nm, double x, double y, double z
     return rc
 
 
-cdef int _call_step(bvm_vm *vm, bvm_value name) noexcept:
+cdef int _call_step(bvm_vm *vm, bvm_value name, uint32_t *hint) noexcept:
     """``bvm_call_name(vm, "step", 0, NULL, NULL)`` with the name already
     interned (``name``, pinned): the same lookup, errors and call."""
     cdef bvm_value f
     cdef bvm_type t
-    cdef int rc = bvm_table_get(vm, bvm_globals_table(vm), name, &f)
+    cdef int rc = bvm_table_get_hint(vm, bvm_globals_table(vm), name, hint, &f)
     if rc != BVM_OK:
         return rc
     t = bvm_typeof(f)

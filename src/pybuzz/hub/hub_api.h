@@ -35,6 +35,7 @@
   X(bvm_value, bvm_table_new_sized, (bvm_vm *, uint32_t))                                 \
   X(int, bvm_table_put, (bvm_vm *, bvm_value, bvm_value, bvm_value))                      \
   X(int, bvm_table_get, (bvm_vm *, bvm_value, bvm_value, bvm_value *))                    \
+  X(int, bvm_table_get_hint, (bvm_vm *, bvm_value, bvm_value, uint32_t *, bvm_value *))    \
   X(uint32_t, bvm_table_size, (bvm_value))                                                \
   X(uint32_t, bvm_table_entries, (bvm_value, bvm_value *, bvm_value *, uint32_t))         \
   X(bvm_value, bvm_float, (float))                                                        \
@@ -95,6 +96,7 @@ static int hub_api_complete(void) {
 #define bvm_table_new_sized (hub_api.bvm_table_new_sized)
 #define bvm_table_put (hub_api.bvm_table_put)
 #define bvm_table_get (hub_api.bvm_table_get)
+#define bvm_table_get_hint (hub_api.bvm_table_get_hint)
 #define bvm_table_size (hub_api.bvm_table_size)
 #define bvm_table_entries (hub_api.bvm_table_entries)
 #define bvm_float (hub_api.bvm_float)
