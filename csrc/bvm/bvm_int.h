@@ -271,7 +271,7 @@ static inline uint32_t bvmH_inthash(int32_t i) {
   if ((uint32_t)i + 16777216u <= 33554432u) return bvmH_mixint((uint32_t)i); /* exact as float */
   return bvmH_numhash((float)i);
 }
-static inline int32_t bvmH_find(const bvm_table *t, bvm_value k) {
+static BVM_FORCEINLINE int32_t bvmH_find(const bvm_table *t, bvm_value k) {
   int32_t i;
   if (t->count == 0) return -1;
   if (bvmH_issmall(t)) { /* identity of interned strings / of ints: a scan */
