@@ -1,7 +1,8 @@
 """Swarm benchmark: CommHub + flocking at N = 10 .. 10,000 robots, constant density.
 
     python benchmarks/swarm.py [--sizes 10,100,1000,10000] [--steps 100]
-                               [--big-steps 30] [--script buzz_scripts/flocking.bzz]
+                               [--big-steps 100] [--repeat 1]
+                               [--script buzz_scripts/flocking.bzz]
 
 Robots are placed uniformly at random in a square of side sqrt(N) metres
 (one robot per m^2) with a 1.5 m communication range (about 7 neighbours
@@ -15,7 +16,9 @@ work per robot in every step.
 Printed per N: microseconds per robot-step in total, in the hub (of which
 in the C feed/collect loop; the rest is geometry, channel and bookkeeping
 in numpy) and inside the VMs (process_in + step + process_out), and for
-N = 1000 the speed relative to real time at 10 Hz.
+N = 1000 the speed relative to real time at 10 Hz.  With ``--repeat R`` every
+size runs R times (a new hub each time) and the fastest run is shown: on a
+shared machine the minimum is the figure least disturbed by other work.
 """
 from __future__ import annotations
 
@@ -73,6 +76,8 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--big-steps", type=int, default=100,
                     help="steps for N >= 10000 (lower it to save time)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs per size; the fastest is reported")
     ap.add_argument("--script", default=os.path.join(HERE, "..", "buzz_scripts", "flocking.bzz"))
     args = ap.parse_args()
     module = BuzzModule(compile_file(args.script))
@@ -82,7 +87,8 @@ def main() -> int:
           f"{'(feed)':>7} {'vm':>7}   us per robot-step")
     for n in (int(x) for x in args.sizes.split(",")):
         steps = args.big_steps if n >= 10000 else args.steps
-        r = bench(n, steps, module)
+        r = min((bench(n, steps, module) for _ in range(max(1, args.repeat))),
+                key=lambda x: x["total_us"])
         rows.append(r)
         print(f"{n:>6} {steps:>5} {r['links']:>5.1f} {r['msgs']:>5.1f} {r['total_us']:>8.2f} "
               f"{r['hub_us']:>7.2f} {r['feed_us']:>7.2f} {r['vm_us']:>7.2f}"
