@@ -294,3 +294,24 @@ function step() { t = t + 1  neighbors.broadcast("t", t) }
     hub.step(pos)
     assert dict(vms[0].globals["got"]) == {3: 4, 1: 5, 4: 5, 5: 6, 2: 6}
     assert hub.totals.delivered == 2 * 5
+
+
+def test_a_message_that_cannot_be_queued_fails_only_its_robot():
+    # the push happens before run_step: its error must survive into hub.errors
+    from pybuzz.errors import BuzzMemoryError
+
+    hub = pybuzz.CommHub(comm_range=1.0)
+    script = "function init() {}\nfunction step() { n = 1 }"
+    small = pybuzz.BuzzVM(robot_id=1, memory_limit=200_000)
+    small.load(script)
+    hub.add(small)
+    (other,) = hub.spawn([2], script)
+    hub.inject(1, 7, b"\x01" * 400_000)
+    stats = hub.step(np.array([[0.0, 0, 0], [5.0, 0, 0]]))
+    assert [(e.robot_id, e.stage, type(e.error)) for e in hub.errors] == \
+        [(1, "messages", BuzzMemoryError)]
+    assert stats.errors == 1 and stats.active == 1
+    assert other.globals["n"] == 1 and "n" not in small.globals
+    hub.step(np.array([[0.0, 0, 0], [5.0, 0, 0]]))
+    assert len(hub.errors) == 1          # reported once
+    hub.close()

@@ -516,6 +516,13 @@ cdef class HubLoop:
         self.vms = list(vms)
         self.recorders = list(recorders)
 
+    def begin_step(self):
+        """Forget the errors and oversized messages of the previous step (call
+        before this step's :meth:`deliver`/:meth:`push`, whose failures are
+        then reported with those of :meth:`run_step`)."""
+        self.errors = []
+        self.oversized = []
+
     def active_flags(self):
         """Current active flag of each slot (bool array)."""
         cdef int k
@@ -682,8 +689,6 @@ cdef class HubLoop:
             in_src = inbox.plan_src
             in_keep = inbox.plan_keep
             in_rows = inbox_rows
-        self.errors = []
-        self.oversized = []
         t_start = _now()
         for k in range(n):
             out.ids[k] = self.ids[k]

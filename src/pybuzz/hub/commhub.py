@@ -351,6 +351,7 @@ class CommHub:
         el32 = np.ascontiguousarray(el, dtype=np.float32)
         pose = frame if self.pose else None
 
+        self._loop.begin_step()
         # messages due now
         due = []
         while self._in_flight and self._in_flight[0].deliver_at <= t:
