@@ -1,8 +1,10 @@
 /*
- * table.c -- Buzz tables: O(1) lookup with a chained hash index, plus the
- * reference's iteration order (3.7): ten buckets (key mod 10 by the rules
- * below), insertion order inside a bucket, kept as ten intrusive doubly
- * linked lists threaded through the entries.
+ * table.c -- Buzz tables and the reference's iteration order (3.7): ten
+ * buckets (key mod 10 by the rules below), insertion order inside a bucket.
+ *  - small tables (up to 3..8 entries, fixed at creation) keep their
+ *    entries inline, sorted in that order, and scan them: one allocation;
+ *  - large tables: O(1) lookup with a chained hash index, the order kept as
+ *    ten intrusive doubly linked lists threaded through the entries.
  *
  * Key rules (the reference's: two keys are one entry when they fall into
  * the same iteration bucket and cmp (3.5) finds them equal), with B31 fixed:
