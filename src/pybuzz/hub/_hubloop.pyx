@@ -257,6 +257,9 @@ cdef class Outbox:
     cdef readonly object plan_ptr
     cdef readonly object plan_src
     cdef readonly object plan_keep
+    cdef const int64_t *pptr        # the plan's arrays (alive as plan_ptr/src/keep)
+    cdef const int32_t *psrc
+    cdef const uint8_t *pkeep
     cdef public int64_t deliver_at
 
     def __cinit__(self, int nrows):
@@ -369,10 +372,32 @@ cdef class Outbox:
             e += 1
         if not ok:
             raise ValueError("inconsistent delivery plan")
+        cdef const uint8_t[::1] kp = keep
         self.plan_ptr = ptr
         self.plan_src = src
         self.plan_keep = keep
+        self.pptr = &p[0]
+        self.psrc = &sr[0] if sr.shape[0] else NULL
+        self.pkeep = &kp[0] if kp.shape[0] else NULL
         self.deliver_at = deliver_at
+
+    cdef int push_row(self, bvm_vm *vm, int32_t row) noexcept:
+        """Push the kept messages that receiver ``row`` gets (plan attached)
+        into ``vm``'s incoming queue: each sender's in collection order,
+        senders as the plan lists them.  BVM_OK or the first error code."""
+        cdef int64_t e, m
+        cdef int32_t src
+        cdef int rc
+        for e in range(self.pptr[row], self.pptr[row + 1]):
+            if not self.pkeep[e]:
+                continue
+            src = self.psrc[e]
+            for m in range(self.mptr[src], self.mptr[src + 1]):
+                rc = bvm_in_push(vm, self.ids[src], self.data + self.moff[m],
+                                 <size_t>(self.moff[m + 1] - self.moff[m]))
+                if rc != BVM_OK:
+                    return rc
+        return BVM_OK
 
     def rows_for(self, const int64_t[::1] ids, active):
         """Row of each current hub slot in this outbox (int32 array).
@@ -573,12 +598,8 @@ cdef class HubLoop:
 
     def deliver(self, Outbox inbox, const int32_t[::1] rows):
         """Push every kept message of ``inbox`` now (slot k receives row rows[k])."""
-        cdef int k, rc = BVM_OK
-        cdef int32_t row, src
-        cdef int64_t e, m
-        cdef const int64_t[::1] in_ptr = inbox.plan_ptr
-        cdef const int32_t[::1] in_src = inbox.plan_src
-        cdef const uint8_t[::1] in_keep = inbox.plan_keep
+        cdef int k, rc
+        cdef int32_t row
         if rows.shape[0] != self.n:
             raise ValueError("rows must have n entries")
         if inbox.plan_ptr is None:
@@ -590,20 +611,9 @@ cdef class HubLoop:
             row = rows[k]
             if row < 0 or not self.active[k] or (<BuzzVM>self.vms[k]).vm == NULL:
                 continue
-            for e in range(in_ptr[row], in_ptr[row + 1]):
-                if not in_keep[e]:
-                    continue
-                src = in_src[e]
-                for m in range(inbox.mptr[src], inbox.mptr[src + 1]):
-                    rc = bvm_in_push(self.raw[k], inbox.ids[src], inbox.data + inbox.moff[m],
-                                     <size_t>(inbox.moff[m + 1] - inbox.moff[m]))
-                    if rc != BVM_OK:
-                        break
-                if rc != BVM_OK:
-                    break
+            rc = inbox.push_row(self.raw[k], row)
             if rc != BVM_OK:
                 self._fail(k, STAGE_MESSAGES, rc)
-                rc = BVM_OK
 
     def run_step(self, const int64_t[::1] nb_ptr, const int32_t[::1] nb_idx,
                  const float[::1] dist, const float[::1] azim, const float[::1] elev,
@@ -661,21 +671,17 @@ cdef class HubLoop:
                             pose, Outbox inbox, inbox_rows, int64_t budget):
         """The loop of :meth:`run_step` over the robots (arguments checked)."""
         cdef int n = self.n, k, rc
-        cdef int64_t e, m, m0, m1, e0
+        cdef int64_t e0
         cdef uint32_t deg
-        cdef int32_t row, src
+        cdef int32_t row
         cdef bvm_vm *vm
         cdef BuzzVM bv
         cdef Outbox out = Outbox(n)
         cdef double t0, t1, t_start, vm_acc = 0.0
         cdef const double[:, ::1] pz
-        cdef const int64_t[::1] in_ptr
-        cdef const int32_t[::1] in_src
-        cdef const uint8_t[::1] in_keep
         cdef const int32_t[::1] in_rows
         cdef bint have_pose = pose is not None
         cdef bint have_in = inbox is not None and inbox.plan_ptr is not None
-        cdef uint16_t sid
         cdef const uint8_t *msg
         cdef size_t mlen
         cdef int64_t used
@@ -685,9 +691,6 @@ cdef class HubLoop:
         if have_pose:
             pz = pose
         if have_in:
-            in_ptr = inbox.plan_ptr
-            in_src = inbox.plan_src
-            in_keep = inbox.plan_keep
             in_rows = inbox_rows
         t_start = _now()
         for k in range(n):
@@ -722,20 +725,7 @@ cdef class HubLoop:
             if have_in:
                 row = in_rows[k]
                 if row >= 0:
-                    for e in range(in_ptr[row], in_ptr[row + 1]):
-                        if not in_keep[e]:
-                            continue
-                        src = in_src[e]
-                        sid = inbox.ids[src]
-                        m0 = inbox.mptr[src]
-                        m1 = inbox.mptr[src + 1]
-                        for m in range(m0, m1):
-                            rc = bvm_in_push(vm, sid, inbox.data + inbox.moff[m],
-                                             <size_t>(inbox.moff[m + 1] - inbox.moff[m]))
-                            if rc != BVM_OK:
-                                break
-                        if rc != BVM_OK:
-                            break
+                    rc = inbox.push_row(vm, row)
                     if rc != BVM_OK:
                         self._fail(k, STAGE_MESSAGES, rc)
                         continue
