@@ -87,23 +87,12 @@ cdef inline double _now() noexcept nogil:
 
 # ------------------------------------------------------------ recorders
 cdef object _snapshot(BuzzVM owner, bvm_value v, int depth):
-    """A Python copy of a Buzz value (tables become dicts, recursively)."""
-    cdef bvm_type t = bvm_typeof(v)
-    cdef size_t n = 0
-    cdef const char *s
+    """A Python copy of a Buzz value: tables become dicts, recursively (to a
+    depth of 32); everything else converts as :meth:`BuzzVM._to_py` does."""
     cdef uint32_t cnt, i
     cdef bvm_value *keys
     cdef bvm_value *vals
-    if t == BVM_TINT:
-        return bvm_int_of(v)
-    if t == BVM_TFLOAT:
-        return <double>bvm_float_of(v)
-    if t == BVM_TNIL:
-        return None
-    if t == BVM_TSTRING:
-        s = bvm_string_data(v, &n)
-        return s[:n].decode("utf-8", "surrogateescape")
-    if t == BVM_TTABLE and depth < 32:
+    if bvm_typeof(v) == BVM_TTABLE and depth < 32:
         cnt = bvm_table_size(v)
         out = {}
         if cnt == 0:
