@@ -8,7 +8,7 @@
 from __future__ import annotations
 
 import os
-from typing import Optional, Sequence, Union
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,6 +27,16 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _finish(plt: Any, fig: Any, ax: Any, path: PathLike, title: str) -> None:
+    """Legend, optional title, then save ``fig`` as the PNG ``path`` and close it."""
+    ax.legend(loc="best")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, format="png")
+    plt.close(fig)
 
 
 def trajectory_plot(t: ArrayLike, positions: ArrayLike, path: PathLike,
@@ -50,12 +60,7 @@ def trajectory_plot(t: ArrayLike, positions: ArrayLike, path: PathLike,
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best")
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    _finish(plt, fig, ax, path, title)
 
 
 def deviation_plot(t: ArrayLike, positions: ArrayLike, path: PathLike, axis: int = 0,
@@ -73,9 +78,4 @@ def deviation_plot(t: ArrayLike, positions: ArrayLike, path: PathLike, axis: int
     ax.axhline(0.0, color="0.6", linewidth=0.8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(f"{'xyz'[axis]} deviation (cm)")
-    ax.legend(loc="best")
-    if title:
-        ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, format="png")
-    plt.close(fig)
+    _finish(plt, fig, ax, path, title)
