@@ -203,6 +203,13 @@ def write_report(directory: Any, plots: bool = True) -> Path:
         md += ["Fixed: " + ", ".join(f"`{k} = {v!r}`" for k, v in meta["base"].items()) + ".", ""]
     images: List[Tuple[str, str]] = []
 
+    def save(fig: Any, name: str, caption: str) -> None:
+        """Write ``fig`` as ``report/name``, close it, list it under ``caption``."""
+        fig.tight_layout()
+        fig.savefig(rdir / name, dpi=110)
+        plt.close(fig)
+        images.append((caption, name))
+
     # ---- metric per group
     summary = summarize(rows, metric, group)
     md += [f"## `{metric}` per {('`' + group + '`') if group else 'sweep'}", "",
@@ -231,10 +238,7 @@ def write_report(directory: Any, plots: bool = True) -> Path:
         ax.set_xticks(xs, [str(s["group"]) for s in summary])
         ax.set_ylabel(f"{metric} (mean, 95 % CI)")
         ax.set_xlabel(group or "")
-        fig.tight_layout()
-        fig.savefig(rdir / "metric_by_group.png", dpi=110)
-        plt.close(fig)
-        images.append((f"{metric} per {group or 'sweep'}", "metric_by_group.png"))
+        save(fig, "metric_by_group.png", f"{metric} per {group or 'sweep'}")
 
     # ---- metric against every other axis, per group
     groups = [s["group"] for s in summary]
@@ -264,11 +268,7 @@ def write_report(directory: Any, plots: bool = True) -> Path:
             ax.set_ylabel(f"{metric} (mean, 95 % CI)")
             if group:
                 ax.legend(title=group)
-            fig.tight_layout()
-            name = f"metric_vs_{axis}.png"
-            fig.savefig(rdir / name, dpi=110)
-            plt.close(fig)
-            images.append((f"{metric} against {axis}", name))
+            save(fig, f"metric_vs_{axis}.png", f"{metric} against {axis}")
 
     # ---- heat maps over pairs of the other axes (per group)
     numeric_axes = [a for a in others if len(grid[a]) > 1]
@@ -305,12 +305,9 @@ def write_report(directory: Any, plots: bool = True) -> Path:
                 ax.set_ylabel(ya)
                 ax.set_title(f"mean {metric}" + (f" ({group} = {g})" if g is not None else ""))
                 fig.colorbar(im, ax=ax)
-                fig.tight_layout()
-                name = f"heatmap_{xa}_{ya}" + (f"_{g}" if g is not None else "") + ".png"
-                fig.savefig(rdir / name, dpi=110)
-                plt.close(fig)
-                images.append((f"mean {metric} over {xa} x {ya}"
-                               + (f", {group} = {g}" if g is not None else ""), name))
+                where = f", {group} = {g}" if g is not None else ""
+                save(fig, f"heatmap_{xa}_{ya}" + (f"_{g}" if g is not None else "") + ".png",
+                     f"mean {metric} over {xa} x {ya}{where}")
 
     # ---- violations
     if exp.violations:
@@ -351,10 +348,7 @@ def write_report(directory: Any, plots: bool = True) -> Path:
             ax.set_xticks(np.arange(len(groups)) + 0.4 - width / 2, [str(g) for g in groups])
             ax.set_ylabel("runs (%)")
             ax.legend()
-            fig.tight_layout()
-            fig.savefig(rdir / "violations.png", dpi=110)
-            plt.close(fig)
-            images.append(("violation rates", "violations.png"))
+            save(fig, "violations.png", "violation rates")
         if plt is not None and "min_separation" in exp.metric_types and ok:
             fig, ax = plt.subplots(figsize=(5, 3.5))
             for g in groups:
@@ -367,10 +361,7 @@ def write_report(directory: Any, plots: bool = True) -> Path:
             ax.set_xlabel("closest approach (cm)")
             ax.set_ylabel("runs")
             ax.legend()
-            fig.tight_layout()
-            fig.savefig(rdir / "min_separation.png", dpi=110)
-            plt.close(fig)
-            images.append(("closest approach between two vehicles", "min_separation.png"))
+            save(fig, "min_separation.png", "closest approach between two vehicles")
 
     # ---- failures
     if failed:
