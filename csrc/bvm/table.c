@@ -371,8 +371,7 @@ static int32_t small_insert(bvm_table *t, bvm_value k, bvm_value v, uint32_t b) 
   for (j = (int32_t)t->count; j > p; j--) t->node[j] = t->node[j - 1];
   t->node[p].key = k;
   t->node[p].val = v;
-  t->node[p].bucket = b;
-  t->node[p].hnext = t->node[p].onext = t->node[p].oprev = -1;
+  t->node[p].bucket = b; /* hnext/onext/oprev: set if the table becomes large */
   t->count++;
   t->nused = t->count;
   return p;
@@ -382,23 +381,6 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
   int32_t i;
   bvm_tnode *n;
   uint32_t b;
-  if (bvmH_issmall(t) && v != BVMV_NIL && v != BVMV_ABSENT &&
-      (bvmV_isstring(k) || (bvmV_isint(k) && !t->hasfloat))) {
-    /* the usual store into a small table: keys match by identity */
-    for (i = 0; i < (int32_t)t->count; i++) {
-      if (t->node[i].key == k) {
-        t->node[i].val = v;
-        i = small_touch(t, i);
-        if (idx) *idx = i;
-        return BVM_OK;
-      }
-    }
-    if (t->count < t->ncap) {
-      i = small_insert(t, k, v, bvmV_isstring(k) ? bvmS_of(k)->id % 10u : bvmH_bucket(k));
-      if (idx) *idx = i;
-      return BVM_OK;
-    }
-  }
   i = bvmH_find(t, k);
   if (v == BVMV_NIL || v == BVMV_ABSENT) {
     if (i >= 0) bvmH_delnode(t, i);
@@ -411,7 +393,7 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
     if (idx) *idx = i;
     return BVM_OK;
   }
-  b = bvmH_bucket(k);
+  b = bvmV_isstring(k) ? bvmS_of(k)->id % 10u : bvmH_bucket(k);
   if (bvmV_isfloat(k)) t->hasfloat = 1;
   if (bvmH_issmall(t)) {
     if (t->count < t->ncap) {
