@@ -289,16 +289,11 @@ static inline bvm_str *intern_clean(bvm_vm *vm, const char *s, size_t len, int p
   uint32_t h, slot = 0;
   bvm_str *p;
   if (len <= BVMS_CACHE_MAXLEN) { /* messages and host calls intern the same few names */
-    size_t i;
     slot = scache_slot(s, len);
     p = vm->scache[slot];
-    if (p != NULL && p->len == len) {
-      for (i = 0; i < len && p->data[i] == s[i]; i++) {
-      }
-      if (i == len) {
-        if (perm) p->hdr.flags |= BVMO_PERM;
-        return p;
-      }
+    if (p != NULL && p->len == len && memcmp(p->data, s, len) == 0) {
+      if (perm) p->hdr.flags |= BVMO_PERM;
+      return p;
     }
   }
   h = bvmS_hash(s, len);
