@@ -16,8 +16,9 @@ messages a robot sends in step *t* go to the robots in range of it in step
 *t* and, on a lossless zero-latency channel, are processed at step *t + 1*.
 
 The hot loop is :class:`pybuzz.hub._hubloop.HubLoop` (Cython, one C loop
-over the robots); the neighbour search is a C kernel
-(:mod:`pybuzz.hub._geometry`) and the channel vectorised numpy.
+over the robots); neighbour pairs come from scipy's cKDTree, their rows and
+bearings from a C kernel (:mod:`pybuzz.hub._geometry`), and the channel is
+vectorised numpy.
 """
 from __future__ import annotations
 

@@ -87,10 +87,17 @@ def relative_bearing(delta: NDArray[np.float64],
         dx, dy = c * dx + s * dy, c * dy - s * dx
     horiz = np.hypot(dx, dy)
     dist = np.sqrt(horiz * horiz + dz * dz)
-    az = np.arctan2(dy, dx)
-    az[az <= -np.pi] = np.pi
-    el = np.arctan2(dz, horiz)
+    az, el = _angles(dx, dy, dz, horiz)
     return dist, az, el
+
+
+def _angles(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64],
+            horiz: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Azimuth in (-pi, pi] (``-pi`` is mapped to ``pi``) and elevation of
+    displacements (x, y, z) already in the observer's frame, ``horiz = hypot(x, y)``."""
+    az = np.arctan2(y, x)
+    az[az <= -np.pi] = np.pi
+    return az, np.arctan2(z, horiz)
 
 
 def neighbor_graph(positions: ArrayLike, comm_range: float, *,
@@ -137,7 +144,5 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
         pairs = np.ascontiguousarray(
             tree.query_pairs(float(comm_range), output_type="ndarray"), dtype=np.int64)
     ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(pos, pairs, key_ids, cos_h, sin_h)
-    az = np.arctan2(y, x)
-    az[az <= -np.pi] = np.pi
-    el = np.arctan2(z, horiz)
+    az, el = _angles(x, y, z, horiz)
     return NeighborGraph(ptr, indices, dist, az, el)
