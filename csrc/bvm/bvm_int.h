@@ -141,13 +141,21 @@ struct bvm_vm {
   /* heap: all objects except strings */
   bvm_gcobj **objs;      /* every object except strings (those live in the intern set) */
   uint32_t nobjs, capobjs;
+  uint32_t nold;         /* objs[0 .. nold) are old (BVMO_OLD), the rest young */
+  uint8_t gc_skip;       /* markobj leaves objects with these flags alone */
+  uint8_t gc_full_next;  /* the next automatic collection is a full one */
+  uint16_t gc_count;     /* collections so far (wraps) */
   bvm_gcobj *gray;
+  bvm_gcobj *touched;    /* old tables written since the last collection (gclist) */
+  size_t gc_oldlive;     /* live bytes after the last full collection */
 
   /* string intern set */
   bvm_str **strtab;
   uint32_t strtab_mask;  /* size - 1 (power of 2) */
   uint32_t nstrings;
   uint32_t next_str_id;
+  bvm_str **ystr;        /* the young collectable strings (a young sweep visits only these) */
+  uint32_t nystr, capystr;
 
   /* loaded module */
   bvm_module *mod;
@@ -236,7 +244,9 @@ bvm_str *bvmS_intern(bvm_vm *vm, const char *s, size_t len, int perm);
 bvm_str *bvmS_find(const bvm_vm *vm, const char *s, size_t len);
 uint32_t bvmS_hash(const char *s, size_t len);
 void bvmS_freeall(bvm_vm *vm);
-void bvmS_sweep(bvm_vm *vm); /* frees unmarked collectable strings, clears marks */
+/* Frees the unmarked collectable strings (old ones too if full), clears the
+ * marks and makes the survivors old. */
+void bvmS_sweep(bvm_vm *vm, int full);
 /* Compare two strings bytewise: <0, 0, >0 */
 int bvmS_cmp(const bvm_str *a, const bvm_str *b);
 
@@ -336,7 +346,20 @@ bvm_udata *bvmU_new(bvm_vm *vm, void *p);
 
 /* ------------------------------------------------------------- GC */
 void bvmG_markvalue(bvm_vm *vm, bvm_value v);
+/* An automatic collection: young only, or full when the old generation
+ * has grown (gc.c). */
 void bvmG_collect(bvm_vm *vm);
+/* A full collection (bvm_gc, and before giving up on the memory limit). */
+void bvmG_fullcollect(bvm_vm *vm);
+void bvmG_remember(bvm_vm *vm, bvm_table *t);
+/* Write barrier: call after storing key k / value v into table t.  An old
+ * table is not traversed by a young collection unless it is on the touched
+ * list, so storing a collectable value into one puts it there. */
+static inline void bvmG_barrier(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v) {
+  if (BVM_UNLIKELY((t->hdr.flags & (BVMO_OLD | BVMO_TOUCHED)) == BVMO_OLD) &&
+      (bvmV_isheap(k) || bvmV_isheap(v)))
+    bvmG_remember(vm, t);
+}
 void bvmG_freeall(bvm_vm *vm);
 /* Run a collection if the debt says so (only at safe points: every live
  * value reachable from the roots, vm->top up to date). */

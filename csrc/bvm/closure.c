@@ -25,6 +25,7 @@ bvm_closure *bvmF_new(bvm_vm *vm, int native, uint32_t idx, bvm_value self, uint
   c->nenv = nenv;
   c->native = (uint8_t)(native != 0);
   c->pad = 0;
+  c->pad32 = 0;
   for (i = 0; i < nenv; i++) c->env[i] = BVMV_NIL;
   return c;
 }

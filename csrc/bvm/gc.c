@@ -1,5 +1,5 @@
 /*
- * gc.c -- stop-the-world mark & sweep.
+ * gc.c -- stop-the-world mark & sweep with two generations ("sticky marks").
  *
  * Triggered by allocation debt (vm->mem_used >= vm->gc_threshold) and run
  * only at safe points of the interpreter (bvmG_check), at the outermost host
@@ -9,6 +9,20 @@
  * extensions' mark callbacks (the module string values and the native
  * names are permanent strings, never freed).  Strings are swept through the intern set; permanent strings
  * are never freed.
+ *
+ * Generations: every object that survives a collection becomes old
+ * (BVMO_OLD).  A young collection marks and sweeps only the young objects:
+ * old ones count as reached and are neither visited nor freed, except the
+ * old tables on vm->touched, which were given a collectable key or value
+ * since the last collection (the write barrier, bvmG_barrier, in every table
+ * store) and are traversed for the young objects they hold.  Closures never
+ * change after they are built, so they need no barrier.  A full collection
+ * (all objects, as before) runs when the live bytes have doubled since the
+ * last full one, when half the memory limit is reached, from bvm_gc() and
+ * before an allocation gives up on the memory limit.  A robot's long-lived
+ * data (the libraries, its functions and globals) is thus not walked every
+ * few steps: only what the last steps allocated is.  objs[] keeps the old
+ * objects first (objs[0 .. nold)).
  */
 #include <string.h>
 
@@ -19,7 +33,7 @@
 #define SWEEP_AHEAD 8u
 
 static void markobj(bvm_vm *vm, bvm_gcobj *o) {
-  if (o->flags & BVMO_MARK) return;
+  if (o->flags & vm->gc_skip) return; /* marked, permanent, or old (young collection) */
   o->flags |= BVMO_MARK;
   if (o->tt == BVMV_TTABLE) {
     ((bvm_table *)o)->gclist = vm->gray;
@@ -84,11 +98,32 @@ static void set_threshold(bvm_vm *vm) {
   }
 }
 
-void bvmG_collect(bvm_vm *vm) {
+void bvmG_remember(bvm_vm *vm, bvm_table *t) {
+  t->hdr.flags |= BVMO_TOUCHED;
+  t->gclist = vm->touched;
+  vm->touched = &t->hdr;
+}
+
+static void collect(bvm_vm *vm, int full) {
   uint32_t i, j;
+  bvm_gcobj *o, *next;
   if (vm->in_gc) return;
   vm->in_gc = 1;
   vm->gray = NULL;
+  vm->gc_skip = full ? (BVMO_MARK | BVMO_PERM) : (BVMO_MARK | BVMO_PERM | BVMO_OLD);
+  /* the touched old tables: traversed by a young collection (they are old,
+   * so not marked: the sweep leaves them alone anyway); a full one reaches
+   * what is live of them from the roots */
+  for (o = vm->touched; o != NULL; o = next) {
+    bvm_table *t = (bvm_table *)o;
+    next = t->gclist;
+    o->flags &= (uint8_t)~BVMO_TOUCHED;
+    if (!full) {
+      t->gclist = vm->gray;
+      vm->gray = o;
+    }
+  }
+  vm->touched = NULL;
   /* roots */
   for (i = 0; i < vm->top; i++) bvmG_markvalue(vm, vm->stack[i]);
   if (vm->globals != NULL) markobj(vm, &vm->globals->hdr);
@@ -102,36 +137,56 @@ void bvmG_collect(bvm_vm *vm) {
     }
   }
   propagate(vm);
-  /* sweep: the object list is an array, so the headers can be fetched
-   * ahead instead of chasing one cold pointer after another */
-  for (i = 0, j = 0; i < vm->nobjs; i++) {
-    bvm_gcobj *o = vm->objs[i];
+  /* sweep (the young objects only, unless full): the object list is an
+   * array, so the headers can be fetched ahead instead of chasing one cold
+   * pointer after another.  Survivors become old. */
+  for (i = j = full ? 0 : vm->nold; i < vm->nobjs; i++) {
+    o = vm->objs[i];
     if (i + SWEEP_AHEAD < vm->nobjs) __builtin_prefetch(vm->objs[i + SWEEP_AHEAD], 1);
     if (o->flags & BVMO_MARK) {
-      o->flags &= (uint8_t)~BVMO_MARK;
+      o->flags = (uint8_t)((o->flags & ~BVMO_MARK) | BVMO_OLD);
       vm->objs[j++] = o;
     } else {
       freeobj(vm, o);
     }
   }
-  vm->nobjs = j;
-  bvmS_sweep(vm);
+  vm->nobjs = vm->nold = j;
+  bvmS_sweep(vm, full);
+  vm->gc_count++;
+  if (full) vm->gc_oldlive = vm->mem_used;
+  /* a full collection when the old generation doubled (with a floor) or
+   * reaches half the memory limit */
+  vm->gc_full_next =
+      (uint8_t)(vm->mem_used >
+                    vm->gc_oldlive + (vm->gc_oldlive > GC_MIN_DEBT ? vm->gc_oldlive : GC_MIN_DEBT) ||
+                (vm->mem_limit != 0 && vm->mem_used > vm->mem_limit / 2));
   set_threshold(vm);
   /* keep about two cycles' worth of garbage cached for reuse */
   bvmA_trim(vm, 2 * (vm->mem_used > GC_MIN_DEBT ? vm->mem_used : GC_MIN_DEBT));
   vm->in_gc = 0;
 }
 
+void bvmG_collect(bvm_vm *vm) {
+  int full = vm->gc_full_next;
+#ifdef BVM_GC_STRESS /* collections at every safe point: every 8th is full */
+  if ((vm->gc_count & 7u) == 7u) full = 1;
+#endif
+  collect(vm, full);
+}
+
+void bvmG_fullcollect(bvm_vm *vm) { collect(vm, 1); }
+
 void bvmG_freeall(bvm_vm *vm) {
   uint32_t i;
   for (i = 0; i < vm->nobjs; i++) freeobj(vm, vm->objs[i]);
   if (vm->objs != NULL) bvmA_free(vm, vm->objs, sizeof(bvm_gcobj *) * vm->capobjs);
   vm->objs = NULL;
-  vm->nobjs = vm->capobjs = 0;
+  vm->nobjs = vm->capobjs = vm->nold = 0;
+  vm->touched = NULL;
   bvmS_freeall(vm);
 }
 
 void bvm_gc(bvm_vm *vm) {
-  bvmG_collect(vm);
+  bvmG_fullcollect(vm);
   bvmA_trim(vm, 0); /* a full collection returns the cached blocks too */
 }

@@ -165,7 +165,7 @@ bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size) {
   if (o == NULL) return NULL;
   o->tt = (uint8_t)tt;
   o->flags = 0;
-  o->pad16 = 0;
+  o->aux = 0;
   o->pad32 = 0;
   vm->objs[vm->nobjs++] = o;
   return o;

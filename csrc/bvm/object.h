@@ -13,11 +13,14 @@
 /* Object flags */
 #define BVMO_MARK 1u  /* reached in the current collection */
 #define BVMO_PERM 2u  /* strings: permanent (module / runtime / host names) */
+#define BVMO_OLD 4u   /* survived a collection: only a full collection frees it */
+#define BVMO_TOUCHED 8u /* old table given a collectable value since the last
+                         * collection: on vm->touched, traversed by the next one */
 
 typedef struct bvm_gcobj {
   uint8_t tt; /* BVMV_T* tag of the object */
   uint8_t flags;
-  uint16_t pad16;
+  uint16_t aux; /* tables: inline capacity */
   uint32_t pad32;
 } bvm_gcobj;
 
@@ -62,21 +65,25 @@ typedef struct bvm_tnode {
  * One more entry makes it large for good: a separate entry array with a
  * chained hash index (hidx), and the ten bucket lists in the inline room
  * (bvmH_bhead/bvmH_btail; the inline entries are no longer used). */
+/* The fields the sweep and bvmH_free read (the header with the inline
+ * capacity in hdr.aux, hidx) come first: blocks are 16-byte aligned, so they
+ * share the first cache line of the object. */
 typedef struct bvm_table {
-  bvm_gcobj hdr;
-  bvm_gcobj *gclist;    /* gray list */
-  bvm_tnode *node;      /* ncap entries (inl when small) */
+  bvm_gcobj hdr;        /* hdr.aux: inline entries allocated with the table (bvmH_icap) */
   int32_t *hidx;        /* hmask+1 chain heads, -1 empty; NULL: small table */
+  bvm_tnode *node;      /* ncap entries (inl when small) */
+  bvm_gcobj *gclist;    /* gray list / touched list */
   uint32_t count;       /* live entries */
   uint32_t ncap;        /* allocated entries (icap when small, else a power of 2) */
   uint32_t nused;       /* entries handed out from the top (high-water mark; count when small) */
   uint32_t hmask;
   int32_t freelist;     /* chain of free entries through hnext (large) */
   int32_t nannode;      /* the entry whose key is NaN, -1 if none (large) */
-  uint16_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
-  uint16_t icap;        /* inline entries allocated with the table */
+  uint32_t hasfloat;    /* a float key was ever stored (int lookups must compare numerically) */
   bvm_tnode inl[];      /* icap entries */
 } bvm_table;
+
+#define bvmH_icap(t) ((t)->hdr.aux)
 
 #define bvmH_bhead(t) ((int32_t *)(void *)(t)->inl)
 #define bvmH_btail(t) ((int32_t *)(void *)(t)->inl + BVMH_NBUCKETS)
@@ -88,13 +95,14 @@ typedef struct bvm_table {
 /* --------------------------------------------------------- closures */
 typedef struct bvm_closure {
   bvm_gcobj hdr;
-  bvm_gcobj *gclist;
-  bvm_value self;  /* slot 0 of a call */
-  uint32_t idx;    /* script: function index; native: native-list index */
-  uint32_t addr;   /* script: first code word; native: native-list index */
-  uint16_t nenv;   /* captured slots 1..nenv (script: ncaptured - 1) */
+  uint16_t nenv;   /* captured slots 1..nenv (script: ncaptured - 1); first: the sweep reads it */
   uint8_t native;  /* 1 for native closures */
   uint8_t pad;
+  uint32_t idx;    /* script: function index; native: native-list index */
+  uint32_t addr;   /* script: first code word; native: native-list index */
+  uint32_t pad32;
+  bvm_value self;  /* slot 0 of a call */
+  bvm_gcobj *gclist;
   bvm_value env[]; /* captured values of slots 1..nenv */
 } bvm_closure;
 

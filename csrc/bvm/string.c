@@ -220,11 +220,24 @@ static bvm_str *intern_new(bvm_vm *vm, uint32_t h, size_t len, int perm) {
   if (vm->strtab == NULL || vm->nstrings >= vm->strtab_mask + 1) {
     if (strtab_grow(vm) != BVM_OK) return NULL;
   }
+  if (!perm && vm->nystr == vm->capystr) { /* room in the young list first */
+    uint32_t cap = vm->capystr ? 2 * vm->capystr : 32;
+    bvm_str **ny;
+    if (cap < vm->capystr) {
+      bvmE_raise(vm, BVM_ERR_MEMORY, "too many strings");
+      return NULL;
+    }
+    ny = (bvm_str **)bvmA_realloc(vm, vm->ystr, sizeof(bvm_str *) * vm->capystr,
+                                  sizeof(bvm_str *) * cap);
+    if (ny == NULL) return NULL;
+    vm->ystr = ny;
+    vm->capystr = cap;
+  }
   p = (bvm_str *)bvmA_new(vm, sizeof(bvm_str) + len + 1);
   if (p == NULL) return NULL;
   p->hdr.tt = BVMV_TSTRING;
   p->hdr.flags = perm ? BVMO_PERM : 0;
-  p->hdr.pad16 = 0;
+  p->hdr.aux = 0;
   p->hdr.pad32 = 0;
   p->id = vm->next_str_id++;
   p->hash = h;
@@ -234,6 +247,7 @@ static bvm_str *intern_new(bvm_vm *vm, uint32_t h, size_t len, int perm) {
   p->hnext = vm->strtab[b];
   vm->strtab[b] = p;
   vm->nstrings++;
+  if (!perm) vm->ystr[vm->nystr++] = p;
   return p;
 }
 
@@ -396,10 +410,33 @@ int bvmS_cmp(const bvm_str *a, const bvm_str *b) {
   return a->len < b->len ? -1 : 1;
 }
 
-void bvmS_sweep(bvm_vm *vm) {
+static void str_free(bvm_vm *vm, bvm_str *s) {
+  vm->nstrings--;
+  bvmA_free(vm, s, sizeof(bvm_str) + s->len + 1);
+}
+
+void bvmS_sweep(bvm_vm *vm, int full) {
   uint32_t i, size;
   memset(vm->scache, 0, sizeof vm->scache);
   if (vm->strtab == NULL) return;
+  if (!full) {
+    /* young collection: only the strings made since the last one, and an
+     * old string is kept (the old tables holding it were not traversed) */
+    for (i = 0; i < vm->nystr; i++) {
+      bvm_str *s = vm->ystr[i], **pp;
+      if (s->hdr.flags & (BVMO_MARK | BVMO_PERM)) {
+        s->hdr.flags = (uint8_t)((s->hdr.flags & ~BVMO_MARK) | BVMO_OLD);
+        continue;
+      }
+      pp = &vm->strtab[s->hash & vm->strtab_mask];
+      while (*pp != s) pp = &(*pp)->hnext;
+      *pp = s->hnext;
+      str_free(vm, s);
+    }
+    vm->nystr = 0;
+    return;
+  }
+  vm->nystr = 0;
   size = vm->strtab_mask + 1;
   for (i = 0; i < size; i++) {
     bvm_str **pp = &vm->strtab[i];
@@ -407,10 +444,9 @@ void bvmS_sweep(bvm_vm *vm) {
       bvm_str *s = *pp;
       if ((s->hdr.flags & (BVMO_MARK | BVMO_PERM)) == 0) {
         *pp = s->hnext;
-        vm->nstrings--;
-        bvmA_free(vm, s, sizeof(bvm_str) + s->len + 1);
+        str_free(vm, s);
       } else {
-        s->hdr.flags &= (uint8_t)~BVMO_MARK;
+        s->hdr.flags = (uint8_t)((s->hdr.flags & ~BVMO_MARK) | BVMO_OLD);
         pp = &s->hnext;
       }
     }
@@ -433,6 +469,9 @@ void bvmS_freeall(bvm_vm *vm) {
   bvmA_free(vm, vm->strtab, sizeof(bvm_str *) * size);
   vm->strtab = NULL;
   vm->nstrings = 0;
+  if (vm->ystr != NULL) bvmA_free(vm, vm->ystr, sizeof(bvm_str *) * vm->capystr);
+  vm->ystr = NULL;
+  vm->nystr = vm->capystr = 0;
 }
 
 /* ------------------------------------------------------------ public */

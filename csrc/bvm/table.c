@@ -77,7 +77,7 @@ bvm_table *bvmH_new_cap(bvm_vm *vm, uint32_t n) {
   t->hidx = NULL;
   t->count = 0;
   t->ncap = icap;
-  t->icap = (uint16_t)icap;
+  bvmH_icap(t) = (uint16_t)icap;
   t->nused = 0;
   t->hmask = 0;
   t->freelist = -1;
@@ -93,8 +93,8 @@ bvm_table *bvmH_new_cap(bvm_vm *vm, uint32_t n) {
 }
 
 size_t bvmH_memsize(const bvm_table *t) {
-  if (bvmH_issmall(t)) return table_size(t->icap);
-  return table_size(t->icap) + (size_t)t->ncap * sizeof(bvm_tnode) +
+  if (bvmH_issmall(t)) return table_size(bvmH_icap(t));
+  return table_size(bvmH_icap(t)) + (size_t)t->ncap * sizeof(bvm_tnode) +
          (size_t)(t->hmask + 1) * sizeof(int32_t);
 }
 
@@ -103,7 +103,7 @@ void bvmH_free(bvm_vm *vm, bvm_table *t) {
     bvmA_free(vm, t->node, (size_t)t->ncap * sizeof(bvm_tnode));
     bvmA_free(vm, t->hidx, (size_t)(t->hmask + 1) * sizeof(int32_t));
   }
-  bvmA_free(vm, t, table_size(t->icap));
+  bvmA_free(vm, t, table_size(bvmH_icap(t)));
 }
 
 int bvmH_checkkey(bvm_vm *vm, bvm_value k) {
@@ -387,6 +387,7 @@ int bvmH_set_idx(bvm_vm *vm, bvm_table *t, bvm_value k, bvm_value v, int32_t *id
     if (idx) *idx = -1;
     return BVM_OK;
   }
+  bvmG_barrier(vm, t, k, v);
   if (i >= 0) {
     overwrite(t, i, k, v);
     i = bvmH_touch(t, i);

@@ -348,7 +348,7 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
  * collection could not free enough"). */
 #define LIMIT_RETRY() \
   (vm->err_code == BVM_ERR_MEMORY && vm->mem_limit != 0 && !vm->in_gc && \
-   (SAVE(), bvmE_forget(vm), bvmG_collect(vm), 1))
+   (SAVE(), bvmE_forget(vm), bvmG_fullcollect(vm), 1))
 /* t[k] = v for TPUT/TLIT (t a table, k a valid key, v on top of the stack): a
  * closure is stored bound to t (3.8); an allocation refused by the memory cap
  * is retried once after a full collection. */
@@ -627,6 +627,7 @@ redispatch:
         bvmH_delnode(g, (int32_t)c - 1);
       } else {
         g->node[c - 1].val = v;
+        bvmG_barrier(vm, g, BVMV_NIL, v);
         vm->gcache[a] = (uint32_t)bvmH_touch(g, (int32_t)c - 1) + 1u;
       }
     } else {
@@ -667,6 +668,7 @@ redispatch:
       int32_t i = bvmH_find(h, k);
       if (i >= 0 && h->node[i].key == k) { /* overwrite in place, same key object */
         h->node[i].val = v;
+        bvmG_barrier(vm, h, BVMV_NIL, v);
         if (!bvmH_islast(h, i)) bvmH_touch(h, i);
         sp -= 3;
         NEXT;
