@@ -17,8 +17,8 @@
  * since the last collection (the write barrier, bvmG_barrier, in every table
  * store) and are traversed for the young objects they hold.  Closures never
  * change after they are built, so they need no barrier.  A full collection
- * (all objects, as before) runs when the live bytes have doubled since the
- * last full one, when half the memory limit is reached, from bvm_gc() and
+ * (all objects) runs when the old generation has grown by an eighth of the
+ * collection debt since the last full one, at half the memory limit, from bvm_gc() and
  * before an allocation gives up on the memory limit.  A robot's long-lived
  * data (the libraries, its functions and globals) is thus not walked every
  * few steps: only what the last steps allocated is.  objs[] keeps the old
@@ -29,6 +29,10 @@
 #include "bvm_int.h"
 
 #define GC_MIN_DEBT ((size_t)32 * 1024)
+/* a full collection when the old generation grew by debt / GC_OLD_GROWTH */
+#ifndef GC_OLD_GROWTH
+#define GC_OLD_GROWTH 8u
+#endif
 /* how many objects ahead the sweep prefetches */
 #define SWEEP_AHEAD 8u
 
@@ -88,9 +92,16 @@ static void freeobj(bvm_vm *vm, bvm_gcobj *o) {
   }
 }
 
+/* Bytes to allocate between two collections: the live bytes after the
+ * last full collection, with a floor (garbage promoted by young
+ * collections does not raise it). */
+static size_t gc_debt(const bvm_vm *vm) {
+  return vm->gc_oldlive > GC_MIN_DEBT ? vm->gc_oldlive : GC_MIN_DEBT;
+}
+
 static void set_threshold(bvm_vm *vm) {
   size_t live = vm->mem_used;
-  size_t debt = live > GC_MIN_DEBT ? live : GC_MIN_DEBT;
+  size_t debt = gc_debt(vm);
   vm->gc_threshold = live + debt;
   if (vm->mem_limit != 0) {
     size_t room = vm->mem_limit > live ? (vm->mem_limit - live) / 2 : 0;
@@ -154,15 +165,14 @@ static void collect(bvm_vm *vm, int full) {
   bvmS_sweep(vm, full);
   vm->gc_count++;
   if (full) vm->gc_oldlive = vm->mem_used;
-  /* a full collection when the old generation doubled (with a floor) or
-   * reaches half the memory limit */
-  vm->gc_full_next =
-      (uint8_t)(vm->mem_used >
-                    vm->gc_oldlive + (vm->gc_oldlive > GC_MIN_DEBT ? vm->gc_oldlive : GC_MIN_DEBT) ||
-                (vm->mem_limit != 0 && vm->mem_used > vm->mem_limit / 2));
+  /* a full collection once the old generation grew by an eighth of the
+   * debt (objects live during a collection are promoted, and most of them
+   * die soon after) or reaches half the memory limit */
+  vm->gc_full_next = (uint8_t)(vm->mem_used > vm->gc_oldlive + gc_debt(vm) / GC_OLD_GROWTH ||
+                               (vm->mem_limit != 0 && vm->mem_used > vm->mem_limit / 2));
   set_threshold(vm);
   /* keep about two cycles' worth of garbage cached for reuse */
-  bvmA_trim(vm, 2 * (vm->mem_used > GC_MIN_DEBT ? vm->mem_used : GC_MIN_DEBT));
+  bvmA_trim(vm, 2 * gc_debt(vm));
   vm->in_gc = 0;
 }
 
