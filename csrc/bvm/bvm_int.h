@@ -336,7 +336,7 @@ size_t bvmH_memsize(const bvm_table *t);
 bvm_closure *bvmF_new(bvm_vm *vm, int native, uint32_t idx, bvm_value self, uint16_t nenv);
 /* Copy of c with self replaced (storing into a table, 3.8). */
 bvm_closure *bvmF_rebind(bvm_vm *vm, const bvm_closure *c, bvm_value self);
-size_t bvmF_size(uint16_t nenv);
+size_t bvmF_size(int native, uint16_t nenv);
 /* Native-list index of (fn, ud), registering it once; -1 on error. */
 int32_t bvmF_native_index(bvm_vm *vm, const char *name, bvm_native_fn fn, void *ud);
 /* Value to store into table t: closures are rebound to t (new object

@@ -12,28 +12,37 @@
 
 #include "bvm_int.h"
 
-size_t bvmF_size(uint16_t nenv) { return sizeof(bvm_closure) + (size_t)nenv * sizeof(bvm_value); }
+size_t bvmF_size(int native, uint16_t nenv) {
+  return sizeof(bvm_closure) + (native ? sizeof(void *) : (size_t)nenv * sizeof(bvm_value));
+}
 
 bvm_closure *bvmF_new(bvm_vm *vm, int native, uint32_t idx, bvm_value self, uint16_t nenv) {
-  bvm_closure *c = (bvm_closure *)bvmA_newobj(vm, BVMV_TCLOSURE, bvmF_size(nenv));
+  bvm_closure *c;
   uint16_t i;
+  if (native) nenv = 0;
+  c = (bvm_closure *)bvmA_newobj(vm, BVMV_TCLOSURE, bvmF_size(native, nenv));
   if (c == NULL) return NULL;
   c->gclist = NULL;
   c->self = self;
   c->idx = idx;
-  c->addr = native ? idx : (vm->mod != NULL && idx < vm->mod->nfuncs ? vm->mod->funcs[idx].start : 0);
   c->nenv = nenv;
   c->native = (uint8_t)(native != 0);
   c->pad = 0;
-  c->pad32 = 0;
-  for (i = 0; i < nenv; i++) c->env[i] = BVMV_NIL;
+  if (native) {
+    c->fn = vm->natives[idx].fn;
+    memcpy(c->env, &vm->natives[idx].ud, sizeof(void *));
+  } else {
+    c->fn = NULL; /* the whole word, then its code address */
+    c->addr = vm->mod != NULL && idx < vm->mod->nfuncs ? vm->mod->funcs[idx].start : 0;
+    for (i = 0; i < nenv; i++) c->env[i] = BVMV_NIL;
+  }
   return c;
 }
 
 bvm_closure *bvmF_rebind(bvm_vm *vm, const bvm_closure *c, bvm_value self) {
   bvm_closure *n = bvmF_new(vm, c->native, c->idx, self, c->nenv);
   if (n == NULL) return NULL;
-  n->addr = c->addr;
+  if (!c->native) n->addr = c->addr;
   if (c->nenv) memcpy(n->env, c->env, (size_t)c->nenv * sizeof(bvm_value));
   return n;
 }
@@ -120,4 +129,7 @@ bvm_value bvm_userdata(bvm_vm *vm, void *p) {
 
 void *bvm_userdata_ptr(bvm_value u) { return bvmV_isuserdata(u) ? bvmU_of(u)->p : NULL; }
 
-uint32_t bvm_closure_address(bvm_value c) { return bvmV_isclosure(c) ? bvmF_of(c)->addr : 0; }
+uint32_t bvm_closure_address(bvm_value c) {
+  if (!bvmV_isclosure(c)) return 0;
+  return bvmF_of(c)->native ? bvmF_of(c)->idx : bvmF_of(c)->addr;
+}

@@ -84,7 +84,7 @@ static void freeobj(bvm_vm *vm, bvm_gcobj *o) {
       bvmH_free(vm, (bvm_table *)o);
       break;
     case BVMV_TCLOSURE:
-      bvmA_free(vm, o, bvmF_size(((bvm_closure *)o)->nenv));
+      bvmA_free(vm, o, bvmF_size(((bvm_closure *)o)->native, ((bvm_closure *)o)->nenv));
       break;
     default:
       bvmA_free(vm, o, sizeof(bvm_udata));

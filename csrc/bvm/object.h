@@ -99,12 +99,23 @@ typedef struct bvm_closure {
   uint8_t native;  /* 1 for native closures */
   uint8_t pad;
   uint32_t idx;    /* script: function index; native: native-list index */
-  uint32_t addr;   /* script: first code word; native: native-list index */
-  uint32_t pad32;
+  union {
+    uint32_t addr;     /* script: first code word */
+    bvm_native_fn fn;  /* native: the function (a copy of its native-list entry) */
+  };
   bvm_value self;  /* slot 0 of a call */
   bvm_gcobj *gclist;
-  bvm_value env[]; /* captured values of slots 1..nenv */
+  bvm_value env[]; /* script: captured values of slots 1..nenv; native: the
+                    * function's user data (bvmF_ud) */
 } bvm_closure;
+
+/* A native closure carries its function and user data, so a call reads the
+ * closure only, not the VM's native list. */
+static inline void *bvmF_ud(const bvm_closure *c) {
+  void *u;
+  memcpy(&u, c->env, sizeof u);
+  return u;
+}
 
 #define bvmF_val(c) bvmV_mkptr((c), BVMV_TCLOSURE)
 #define bvmF_of(v) ((bvm_closure *)bvmV_ptr(v))

@@ -89,7 +89,8 @@ int bvmP_format(bvm_value v, const bvm_module *m, char *buf, size_t n) {
       return snprintf(buf, n, "[table with %u elems]", (unsigned)bvmH_of(v)->count);
     case BVMV_TCLOSURE: {
       const bvm_closure *c = bvmF_of(v);
-      return snprintf(buf, n, c->native ? "[c-closure @%u]" : "[n-closure @%u]", (unsigned)c->addr);
+      return snprintf(buf, n, c->native ? "[c-closure @%u]" : "[n-closure @%u]",
+                      (unsigned)(c->native ? c->idx : c->addr));
     }
     case BVMV_TUSERDATA:
       return snprintf(buf, n, "[userdata @%p]", bvmU_of(v)->p);

@@ -159,8 +159,8 @@ void bvmV_poproots(bvm_vm *vm, int64_t idx) {
 static int call_native(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, int argc) {
   /* copy the entry: the native list may grow while the native runs */
   uint32_t nidx = cl->idx;
-  bvm_native_fn fn = vm->natives[nidx].fn;
-  void *ud = vm->natives[nidx].ud;
+  bvm_native_fn fn = cl->fn;
+  void *ud = bvmF_ud(cl);
   bvm_value self = cl->self;
   bvm_value small[16], *argv = small, ret = BVMV_NIL;
   size_t big = 0;
