@@ -157,6 +157,9 @@ bvm_vm *bvm_new_alloc(uint16_t robot_id, bvm_alloc_fn f, void *ud) {
   return vm;
 }
 
+/* Entries of the per-module-string arrays (kstr, gcache, fcache): at least one. */
+static uint32_t kstr_count(const bvm_module *m) { return m->nstrings ? m->nstrings : 1; }
+
 void bvm_free(bvm_vm *vm) {
   int i;
   bvm_alloc_fn f;
@@ -175,8 +178,8 @@ void bvm_free(bvm_vm *vm) {
   if (vm->refs) bvmA_free(vm, vm->refs, sizeof(bvm_value) * vm->caprefs);
   if (vm->natives) bvmA_free(vm, vm->natives, sizeof(bvm_native_entry) * vm->capnatives);
   if (vm->mod != NULL) {
-    if (vm->kstr) bvmA_free(vm, vm->kstr, sizeof(bvm_value) * vm->mod->nstrings);
-    if (vm->gcache) bvmA_free(vm, vm->gcache, sizeof(uint32_t) * vm->mod->nstrings);
+    if (vm->kstr) bvmA_free(vm, vm->kstr, sizeof(bvm_value) * kstr_count(vm->mod));
+    if (vm->gcache) bvmA_free(vm, vm->gcache, 2 * sizeof(uint32_t) * kstr_count(vm->mod));
     bvm_module_release(vm->mod);
   }
   bvmA_trim(vm, 0);
@@ -199,12 +202,14 @@ int bvm_load(bvm_vm *vm, bvm_module *m) {
   bvm_module_retain(m);
   vm->mod = m;
   vm->code = m->xcode;
-  vm->kstr = (bvm_value *)bvmA_new(vm, sizeof(bvm_value) * (m->nstrings ? m->nstrings : 1));
-  vm->gcache = (uint32_t *)bvmA_new(vm, sizeof(uint32_t) * (m->nstrings ? m->nstrings : 1));
+  vm->kstr = (bvm_value *)bvmA_new(vm, sizeof(bvm_value) * kstr_count(m));
+  /* gcache and fcache: one block */
+  vm->gcache = (uint32_t *)bvmA_new(vm, 2 * sizeof(uint32_t) * kstr_count(m));
   if (vm->kstr == NULL || vm->gcache == NULL) goto fail;
-  for (i = 0; i < m->nstrings; i++) {
+  vm->fcache = vm->gcache + kstr_count(m);
+  for (i = 0; i < kstr_count(m); i++) {
     vm->kstr[i] = BVMV_NIL;
-    vm->gcache[i] = 0;
+    vm->gcache[i] = vm->fcache[i] = 0;
   }
   /* 1. module strings, in module order (5.8 step 1) */
   for (i = 0; i < m->nstrings; i++) {

@@ -162,6 +162,8 @@ struct bvm_vm {
   const uint32_t *code;
   bvm_value *kstr;       /* module string i as a value (permanent) */
   uint32_t *gcache;      /* per module string: globals entry index + 1, 0 = unknown */
+  uint32_t *fcache;      /* per module string: entry index + 1 where GETF/GGETF last found
+                          * it as a field of a large table (checked by key), 0 = unknown */
   bvm_table *globals;
 
   /* native list */

@@ -155,6 +155,22 @@ void bvmV_poproots(bvm_vm *vm, int64_t idx) {
   if (idx >= 0 && (uint64_t)idx <= vm->top) vm->top = (uint32_t)idx;
 }
 
+/* Entry of field kstr[a] in table h (GETF/GGETF), -1 if none.  In a large
+ * table the entry where this field was last found is tried first: a hit
+ * reads neither the hash index nor the key string (both are cold lines when
+ * a robot's step starts). */
+static BVM_FORCEINLINE int32_t find_field(bvm_vm *vm, const bvm_table *h, uint32_t a) {
+  bvm_value k = vm->kstr[a];
+  uint32_t c;
+  int32_t i;
+  if (bvmH_issmall(h)) return bvmH_find(h, k);
+  c = vm->fcache[a];
+  if (c != 0 && c - 1 < h->nused && h->node[c - 1].key == k) return (int32_t)c - 1;
+  i = bvmH_find(h, k);
+  if (i >= 0) vm->fcache[a] = (uint32_t)i + 1;
+  return i;
+}
+
 /* Call a native closure: callee at stack[fidx], argc args above it. */
 static int call_native(bvm_vm *vm, const bvm_closure *cl, uint32_t fidx, int argc) {
   /* copy the entry: the native list may grow while the native runs */
@@ -875,7 +891,7 @@ redispatch:
     bvm_value t = base[ARG()];
     int32_t i;
     if (BVM_UNLIKELY(!bvmV_istable(t))) ORIGINAL();
-    i = bvmH_find(bvmH_of(t), kstr[OW(0) >> 8]);
+    i = find_field(vm, bvmH_of(t), OW(0) >> 8);
     *sp++ = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
     pc += 2;
     NEXT;
@@ -888,7 +904,7 @@ redispatch:
     if (BVM_UNLIKELY(c == 0) || g->node[c - 1].key != kstr[a]) ORIGINAL();
     t = g->node[c - 1].val;
     if (BVM_UNLIKELY(!bvmV_istable(t))) ORIGINAL();
-    i = bvmH_find(bvmH_of(t), kstr[OW(0) >> 8]);
+    i = find_field(vm, bvmH_of(t), OW(0) >> 8);
     *sp++ = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
     pc += 2;
     NEXT;
