@@ -220,6 +220,10 @@ void bvmA_trim(bvm_vm *vm, size_t keep);
 /* Allocate a collectable object of `size` bytes with type tag tt, listed
  * in vm->objs.  NULL (error raised) on failure. */
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size);
+/* Double the capacity *cap (from `first`) of the array of pointers whose
+ * address is arrp (a T ** for some object type T); raises "too many <what>"
+ * or the memory error. */
+int bvmA_growptrs(bvm_vm *vm, void *arrp, uint32_t *cap, uint32_t first, const char *what);
 
 /* ------------------------------------------------------------ errors */
 /* Record an error (the first one wins while one is pending); the message

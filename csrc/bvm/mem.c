@@ -146,21 +146,24 @@ void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize) {
   return np;
 }
 
+int bvmA_growptrs(bvm_vm *vm, void *arrp, uint32_t *cap, uint32_t first, const char *what) {
+  uint32_t ncap = *cap ? 2 * *cap : first;
+  void *a, *na;
+  if (ncap < *cap) return bvmE_raise(vm, BVM_ERR_MEMORY, "too many %s", what);
+  memcpy(&a, arrp, sizeof a);
+  na = bvmA_realloc(vm, a, sizeof(void *) * *cap, sizeof(void *) * ncap);
+  if (na == NULL) return BVM_ERR_MEMORY;
+  memcpy(arrp, &na, sizeof na);
+  *cap = ncap;
+  return BVM_OK;
+}
+
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size) {
   bvm_gcobj *o;
-  if (BVM_UNLIKELY(vm->nobjs == vm->capobjs)) { /* the object list grows first */
-    uint32_t cap = vm->capobjs ? 2 * vm->capobjs : 64;
-    bvm_gcobj **no;
-    if (cap < vm->capobjs) {
-      bvmE_raise(vm, BVM_ERR_MEMORY, "too many objects");
-      return NULL;
-    }
-    no = (bvm_gcobj **)bvmA_realloc(vm, vm->objs, sizeof(bvm_gcobj *) * vm->capobjs,
-                                    sizeof(bvm_gcobj *) * cap);
-    if (no == NULL) return NULL;
-    vm->objs = no;
-    vm->capobjs = cap;
-  }
+  /* the object list grows first */
+  if (BVM_UNLIKELY(vm->nobjs == vm->capobjs) &&
+      bvmA_growptrs(vm, &vm->objs, &vm->capobjs, 64, "objects") != BVM_OK)
+    return NULL;
   o = (bvm_gcobj *)bvmA_realloc(vm, NULL, 0, size);
   if (o == NULL) return NULL;
   o->tt = (uint8_t)tt;

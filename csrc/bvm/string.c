@@ -220,19 +220,10 @@ static bvm_str *intern_new(bvm_vm *vm, uint32_t h, size_t len, int perm) {
   if (vm->strtab == NULL || vm->nstrings >= vm->strtab_mask + 1) {
     if (strtab_grow(vm) != BVM_OK) return NULL;
   }
-  if (!perm && vm->nystr == vm->capystr) { /* room in the young list first */
-    uint32_t cap = vm->capystr ? 2 * vm->capystr : 32;
-    bvm_str **ny;
-    if (cap < vm->capystr) {
-      bvmE_raise(vm, BVM_ERR_MEMORY, "too many strings");
-      return NULL;
-    }
-    ny = (bvm_str **)bvmA_realloc(vm, vm->ystr, sizeof(bvm_str *) * vm->capystr,
-                                  sizeof(bvm_str *) * cap);
-    if (ny == NULL) return NULL;
-    vm->ystr = ny;
-    vm->capystr = cap;
-  }
+  /* room in the young list first */
+  if (!perm && vm->nystr == vm->capystr &&
+      bvmA_growptrs(vm, &vm->ystr, &vm->capystr, 32, "strings") != BVM_OK)
+    return NULL;
   p = (bvm_str *)bvmA_new(vm, sizeof(bvm_str) + len + 1);
   if (p == NULL) return NULL;
   p->hdr.tt = BVMV_TSTRING;
