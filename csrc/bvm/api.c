@@ -436,3 +436,32 @@ void bvm_set_print(bvm_vm *vm, bvm_print_fn fn, void *ud) {
   vm->print = fn;
   vm->print_ud = ud;
 }
+
+/* Prefetch up to n bytes from p, one request per cache line. */
+static void prefetch_range(const void *p, size_t n) {
+  const char *c = (const char *)p;
+  size_t i;
+  for (i = 0; i < n; i += 64) __builtin_prefetch(c + i, 1);
+}
+
+void bvm_prefetch(const bvm_vm *vm) {
+  uint32_t i;
+  if (vm == NULL) return;
+  /* the record up to the rarely used string cache and error text */
+  prefetch_range(vm, offsetof(bvm_vm, scache));
+  if (vm->stack != NULL) prefetch_range(vm->stack, 256);
+  if (vm->frames != NULL) prefetch_range(vm->frames, 64);
+  for (i = 1; i <= BVMA_NCLASS; i++)
+    if (vm->freelist[i] != NULL) __builtin_prefetch(vm->freelist[i], 1);
+  for (i = 0; i < BVM_EXT__COUNT; i++)
+    if (vm->ext_state[i] != NULL) __builtin_prefetch(vm->ext_state[i], 1);
+  /* gcache and fcache (one block), the globals' entries: bounded */
+  if (vm->mod != NULL && vm->gcache != NULL) {
+    size_t n = 2 * sizeof(uint32_t) * vm->mod->nstrings;
+    prefetch_range(vm->gcache, n < 1024 ? n : 1024);
+  }
+  if (vm->globals != NULL) {
+    size_t n = (size_t)vm->globals->nused * sizeof(bvm_tnode);
+    prefetch_range(vm->globals->node, n < 4096 ? n : 4096);
+  }
+}

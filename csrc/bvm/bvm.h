@@ -156,6 +156,12 @@ void bvm_set_max_depth(bvm_vm *vm, uint32_t depth);
  * raises BVM_ERR_MEMORY (after a full collection could not free enough). */
 void bvm_set_memory_limit(bvm_vm *vm, size_t bytes);
 size_t bvm_memory_used(const bvm_vm *vm);
+/* A hint that vm will run soon: starts fetching its most used state (the
+ * VM record, the bottom of its stack and frames, the first free block of
+ * each size, the extension states, its global-lookup caches and globals'
+ * entries, all bounded) into the CPU cache.  A host stepping many VMs calls
+ * it for the next VM while the current one runs.  It changes nothing. */
+void bvm_prefetch(const bvm_vm *vm);
 /* Full garbage collection now (only call outside script execution). */
 void bvm_gc(bvm_vm *vm);
 

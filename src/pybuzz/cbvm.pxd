@@ -82,6 +82,7 @@ cdef extern from "bvm.h":
     void bvm_set_memory_limit(bvm_vm *vm, size_t bytes)
     size_t bvm_memory_used(const bvm_vm *vm)
     void bvm_gc(bvm_vm *vm)
+    void bvm_prefetch(const bvm_vm *vm)
 
     # values
     bvm_value bvm_nil()

@@ -419,6 +419,13 @@ static void test_calls(const char *dir) {
   args[0] = bvm_int(300000);
   CHECK(bvm_call_name(vm, "churn", 1, args, &r) == 0 && bvm_int_of(r) == 300000);
   CHECK(bvm_memory_used(vm) < before + 512 * 1024);
+  /* bvm_prefetch is a hint only: no allocation, no state change */
+  bvm_prefetch(NULL);
+  before = bvm_memory_used(vm);
+  bvm_prefetch(vm);
+  CHECK(bvm_memory_used(vm) == before && bvm_get_state(vm) != BVM_STATE_ERROR);
+  args[0] = bvm_int(10);
+  CHECK(bvm_call_name(vm, "churn", 1, args, &r) == 0 && bvm_int_of(r) == 10);
   /* refs keep values alive across collections */
   {
     bvm_value t = bvm_table_new(vm);

@@ -692,6 +692,10 @@ cdef class HubLoop:
                 continue
             bv = <BuzzVM>self.vms[k]
             vm = bv.vm
+            if k + 1 < n and self.active[k + 1]:
+                # the next robot's state is cold with thousands of robots:
+                # fetch it while this one runs
+                bvm_prefetch((<BuzzVM>self.vms[k + 1]).vm)
             if vm == NULL:          # closed by its owner since set_robots
                 self.active[k] = 0
                 self.errors.append((k, STAGE_NEIGHBORS, _closed_error()))

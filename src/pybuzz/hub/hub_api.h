@@ -52,7 +52,8 @@
   X(bvm_value, bvm_string, (bvm_vm *, const char *, size_t))                              \
   X(int32_t, bvm_ref, (bvm_vm *, bvm_value))                                              \
   X(bvm_value, bvm_globals_table, (bvm_vm *))                                             \
-  X(void, bvm_gc, (bvm_vm *))
+  X(void, bvm_gc, (bvm_vm *))                                                             \
+  X(void, bvm_prefetch, (const bvm_vm *))
 
 typedef struct {
 #define HUB_API_FIELD(ret, name, args) ret(*name) args;
@@ -114,5 +115,6 @@ static int hub_api_complete(void) {
 #define bvm_ref (hub_api.bvm_ref)
 #define bvm_globals_table (hub_api.bvm_globals_table)
 #define bvm_gc (hub_api.bvm_gc)
+#define bvm_prefetch (hub_api.bvm_prefetch)
 
 #endif /* PYBUZZ_HUB_API_H */
