@@ -204,6 +204,9 @@ int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out);
  * host's step(), a library's field): *hint remembers where the entry was
  * (start it at 0) and is tried first, which spares the hash index. */
 int bvm_table_get_hint(bvm_vm *vm, bvm_value t, bvm_value k, uint32_t *hint, bvm_value *out);
+/* bvm_table_put with the same kind of hint (it may share the hint of
+ * bvm_table_get_hint for the same table and key). */
+int bvm_table_put_hint(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v, uint32_t *hint);
 int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v);
 bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field); /* nil if missing */
 uint32_t bvm_table_size(bvm_value t);

@@ -405,7 +405,7 @@ int bvm_neighbors_reset(bvm_vm *vm) {
   if (bvm_typeof(n) != BVM_TSTRING) return sw_fail(vm);
   p = bvm_table_new(vm);
   if (bvm_typeof(p) != BVM_TTABLE) return sw_fail(vm);
-  return bvm_table_put(vm, t, n, p);
+  return bvm_table_put_hint(vm, t, n, p, &st->h_poses);
 }
 
 int bvm_neighbor_add(bvm_vm *vm, uint16_t robot, float distance, float azimuth,
@@ -448,7 +448,7 @@ int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *
   if (bvm_typeof(np) != BVM_TSTRING) return sw_fail(vm);
   p = bvm_table_new_sized(vm, n);
   if (bvm_typeof(p) != BVM_TTABLE) return sw_fail(vm);
-  if ((rc = bvm_table_put(vm, t, np, p)) != BVM_OK) return rc;
+  if ((rc = bvm_table_put_hint(vm, t, np, p, &st->h_poses)) != BVM_OK) return rc;
   if (n == 0) return BVM_OK;
   /* interned in the order the first bvm_neighbor_add interns them */
   nd = nb_name(vm, &st->n_distance, "distance");

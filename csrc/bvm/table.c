@@ -485,6 +485,25 @@ int bvm_table_put_raw(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v) {
   return put(vm, t, k, v, 0);
 }
 
+int bvm_table_put_hint(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v, uint32_t *hint) {
+  bvm_table *h;
+  int32_t i;
+  int rc;
+  if (!bvmV_istable(t) || hint == NULL || !bvmV_isstring(k) || bvmV_isclosure(v) ||
+      v == BVMV_NIL || v == BVMV_ABSENT)
+    return bvm_table_put(vm, t, k, v);
+  h = bvmH_of(t);
+  if (*hint < h->nused && h->node[*hint].key == k) { /* the same key object: overwrite */
+    h->node[*hint].val = v;
+    bvmG_barrier(vm, h, BVMV_NIL, v);
+    *hint = (uint32_t)bvmH_touch(h, (int32_t)*hint);
+    return BVM_OK;
+  }
+  rc = bvmH_set_idx(vm, h, k, v, &i);
+  if (rc == BVM_OK && i >= 0) *hint = (uint32_t)i;
+  return rc;
+}
+
 int bvm_table_get(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value *out) {
   if (out) *out = BVMV_NIL;
   if (!bvmV_istable(t)) return bvmE_type(vm, "table", t);

@@ -261,6 +261,33 @@ static void test_table_hint(void) {
   }
   CHECK(ok);
   CHECK(bvm_table_get_hint(vm, t, bvm_nil(), &hint, &got) != 0); /* invalid key */
+  /* bvm_table_put_hint: the same contents and iteration order as bvm_table_put */
+  {
+    bvm_value a = bvm_table_new(vm), b = bvm_table_new(vm), ka[32], va[32], kb[32], vb[32];
+    uint32_t na, nb, j;
+    bvm_ref(vm, a);
+    bvm_ref(vm, b);
+    for (i = 0; i < 600 && ok; i++) {
+      int x = (int)(rnd() % 12);
+      bvm_value v = (rnd() % 4) ? bvm_int(i) : (rnd() % 2) ? bvm_nil() : bvm_table_new(vm);
+      uint32_t *h = (rnd() % 5) ? &hint : &wild;
+      wild = rnd() % 40;
+      bvm_table_put(vm, a, k[x], v);
+      CHECK(bvm_table_put_hint(vm, b, k[x], v, h) == 0);
+      if (i % 7 == 0) { /* int keys too (the hint is not used for them) */
+        bvm_table_put(vm, a, bvm_int(x), v);
+        bvm_table_put_hint(vm, b, bvm_int(x), v, h);
+      }
+      na = bvm_table_entries(a, ka, va, 32);
+      nb = bvm_table_entries(b, kb, vb, 32);
+      if (na != nb) ok = 0;
+      for (j = 0; j < na && j < nb; j++)
+        if (ka[j] != kb[j] || va[j] != vb[j]) ok = 0;
+      if (i % 100 == 0) bvm_gc(vm);
+    }
+    CHECK(ok);
+    CHECK(bvm_table_put_hint(vm, b, bvm_nil(), bvm_int(1), &hint) != 0); /* invalid key */
+  }
   bvm_free(vm);
 }
 
