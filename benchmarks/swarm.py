@@ -16,7 +16,9 @@ work per robot in every step.
 Printed per N: microseconds per robot-step in total, in the hub (of which
 in the C feed/collect loop; the rest is geometry, channel and bookkeeping
 in numpy) and inside the VMs (process_in + step + process_out), and for
-N = 1000 the speed relative to real time at 10 Hz.  With ``--repeat R`` every
+N = 1000 the speed relative to real time at 10 Hz.  The 10,000-vs-100
+ratio is also given per delivered message: robots near the border of the
+square have fewer neighbours, and the small swarms have more of them.  With ``--repeat R`` every
 size runs R times (a new hub each time) and the fastest run is shown: on a
 shared machine the minimum is the figure least disturbed by other work.
 """
@@ -97,6 +99,12 @@ def main() -> int:
     if 100 in by_n and 10000 in by_n:
         ratio = by_n[10000]["total_us"] / by_n[100]["total_us"]
         print(f"per-robot-step cost 10000 vs 100: x{ratio:.2f} (target <= 1.5)")
+        # robots near the border have fewer neighbours, and a small swarm has
+        # more of them: the same ratio per delivered message, for context
+        per_msg = ((by_n[10000]["total_us"] / max(by_n[10000]["msgs"], 1e-9))
+                   / (by_n[100]["total_us"] / max(by_n[100]["msgs"], 1e-9)))
+        print(f"  (per delivered message: x{per_msg:.2f}; "
+              f"{by_n[100]['msgs']:.1f} vs {by_n[10000]['msgs']:.1f} messages per robot-step)")
     if 1000 in by_n:
         step_s = by_n[1000]["total_us"] * 1000 * 1e-6
         print(f"1000 robots: {step_s * 1e3:.1f} ms per step -> {0.1 / step_s:.1f}x real time "
