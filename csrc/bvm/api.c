@@ -121,11 +121,12 @@ bvm_vm *bvm_new(uint16_t robot_id) { return bvm_new_alloc(robot_id, default_allo
 bvm_vm *bvm_new_alloc(uint16_t robot_id, bvm_alloc_fn f, void *ud) {
   bvm_vm *vm;
   if (f == NULL) f = default_alloc;
-  vm = (bvm_vm *)f(ud, NULL, 0, sizeof(bvm_vm));
+  vm = (bvm_vm *)f(ud, NULL, 0, BVM_VM_BLOCK);
   if (vm == NULL) return NULL;
   memset(vm, 0, sizeof *vm);
   vm->alloc = f;
   vm->alloc_ud = ud;
+  bvmA_home_init(vm);
   vm->mem_used = sizeof(bvm_vm);
   vm->gc_threshold = (size_t)64 * 1024;
   vm->robot_id = robot_id;
@@ -185,7 +186,7 @@ void bvm_free(bvm_vm *vm) {
   bvmA_trim(vm, 0);
   f = vm->alloc;
   ud = vm->alloc_ud;
-  f(ud, vm, sizeof(bvm_vm), 0);
+  f(ud, vm, BVM_VM_BLOCK, 0);
 }
 
 uint16_t bvm_robot_id(const bvm_vm *vm) { return vm->robot_id; }
@@ -335,7 +336,10 @@ void bvm_set_memory_limit(bvm_vm *vm, size_t bytes) {
   if (bytes != 0 && vm->gc_threshold > vm->mem_used + (bytes > vm->mem_used ? (bytes - vm->mem_used) / 2 : 0))
     vm->gc_threshold = vm->mem_used + (bytes > vm->mem_used ? (bytes - vm->mem_used) / 2 : 0);
 }
-size_t bvm_memory_used(const bvm_vm *vm) { return vm->mem_used + vm->mem_free; }
+size_t bvm_memory_used(const bvm_vm *vm) {
+  /* live and cached blocks, and the part of the home area still unused */
+  return vm->mem_used + vm->mem_free + (size_t)(vm->home_end - vm->home_top);
+}
 
 /* ------------------------------------------------------------ values */
 bvm_value bvm_nil(void) { return BVMV_NIL; }
@@ -444,24 +448,37 @@ static void prefetch_range(const void *p, size_t n) {
   for (i = 0; i < n; i += 64) __builtin_prefetch(c + i, 1);
 }
 
-void bvm_prefetch(const bvm_vm *vm) {
-  uint32_t i;
-  if (vm == NULL) return;
-  /* the record up to the rarely used string cache and error text */
-  prefetch_range(vm, offsetof(bvm_vm, scache));
-  if (vm->stack != NULL) prefetch_range(vm->stack, 256);
-  if (vm->frames != NULL) prefetch_range(vm->frames, 64);
+void bvm_prefetch_part(const bvm_vm *vm, unsigned part, unsigned nparts) {
+  const char *c = (const char *)vm, *lo, *hi;
+  size_t i;
+  if (vm == NULL || nparts == 0 || part >= nparts) return;
+  /* slice `part` of the record and its home area: a fixed range, so the
+   * first slice follows no pointer; the later ones stop at the part of the
+   * home area in use (the record's first line is on its way by then) */
+  lo = c + (BVM_VM_BLOCK / nparts * part & ~(size_t)63);
+  hi = part + 1 == nparts ? c + BVM_VM_BLOCK : c + (BVM_VM_BLOCK / nparts * (part + 1) & ~(size_t)63);
+  if (part > 0 && hi > vm->home_top) hi = vm->home_top;
+  for (; lo < hi; lo += 64) __builtin_prefetch(lo, 0, 3);
+  if (part + 1 < nparts) return;
+  /* with the last slice, what lies outside the block: the first free
+   * block of each size (the next allocations), and what outgrew the home
+   * area (bounded) */
   for (i = 1; i <= BVMA_NCLASS; i++)
-    if (vm->freelist[i] != NULL) __builtin_prefetch(vm->freelist[i], 1);
+    if (vm->freelist[i] != NULL && !bvmA_inhome(vm, vm->freelist[i]))
+      __builtin_prefetch(vm->freelist[i], 1);
   for (i = 0; i < BVM_EXT__COUNT; i++)
-    if (vm->ext_state[i] != NULL) __builtin_prefetch(vm->ext_state[i], 1);
-  /* gcache and fcache (one block), the globals' entries: bounded */
-  if (vm->mod != NULL && vm->gcache != NULL) {
+    if (vm->ext_state[i] != NULL && !bvmA_inhome(vm, vm->ext_state[i]))
+      __builtin_prefetch(vm->ext_state[i], 1);
+  if (vm->stack != NULL && !bvmA_inhome(vm, vm->stack)) prefetch_range(vm->stack, 256);
+  if (vm->frames != NULL && !bvmA_inhome(vm, vm->frames)) prefetch_range(vm->frames, 64);
+  if (vm->mod != NULL && vm->gcache != NULL && !bvmA_inhome(vm, vm->gcache)) {
     size_t n = 2 * sizeof(uint32_t) * vm->mod->nstrings;
     prefetch_range(vm->gcache, n < 1024 ? n : 1024);
   }
-  if (vm->globals != NULL) {
+  if (vm->globals != NULL && !bvmA_inhome(vm, vm->globals->node)) {
     size_t n = (size_t)vm->globals->nused * sizeof(bvm_tnode);
     prefetch_range(vm->globals->node, n < 4096 ? n : 4096);
   }
 }
+
+void bvm_prefetch(const bvm_vm *vm) { bvm_prefetch_part(vm, 0, 1); }

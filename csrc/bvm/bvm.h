@@ -156,12 +156,18 @@ void bvm_set_max_depth(bvm_vm *vm, uint32_t depth);
  * raises BVM_ERR_MEMORY (after a full collection could not free enough). */
 void bvm_set_memory_limit(bvm_vm *vm, size_t bytes);
 size_t bvm_memory_used(const bvm_vm *vm);
-/* A hint that vm will run soon: starts fetching its most used state (the
- * VM record, the bottom of its stack and frames, the first free block of
- * each size, the extension states, its global-lookup caches and globals'
- * entries, all bounded) into the CPU cache.  A host stepping many VMs calls
- * it for the next VM while the current one runs.  It changes nothing. */
+/* A hint that vm will run soon: starts fetching its most used state into
+ * the CPU cache -- the VM record and the block around it where the VM's
+ * first small objects live (its libraries, globals and functions), then
+ * the first free block of each size, its stacks, global-lookup caches and
+ * globals' entries, all bounded.  A host stepping many VMs calls it for the
+ * next VM while the current one runs.  It changes nothing.
+ * bvm_prefetch_part(vm, i, n) issues slice i of n of the same requests, so
+ * that a host can spread them over the current VM's run (requests issued
+ * in one burst hold up the current VM's own); the slices 0 .. n-1 together
+ * do what bvm_prefetch does.  Out-of-range arguments do nothing. */
 void bvm_prefetch(const bvm_vm *vm);
+void bvm_prefetch_part(const bvm_vm *vm, unsigned part, unsigned nparts);
 /* Full garbage collection now (only call outside script execution). */
 void bvm_gc(bvm_vm *vm);
 

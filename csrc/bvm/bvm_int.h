@@ -105,6 +105,14 @@ enum {
 #define BVMS_CACHE_MAXLEN 24u
 #define BVMA_NCLASS 20u
 #define BVMA_MAX (BVMA_GRAN * BVMA_NCLASS)
+/* The VM record and its home area are one block of BVM_VM_BLOCK bytes from
+ * the allocator: the first small blocks the VM allocates (the closures and
+ * tables of its libraries, globals and functions: what every step reads)
+ * are carved from the home area, so they are contiguous and bvm_prefetch()
+ * fetches them without following pointers (mem.c). */
+#ifndef BVM_VM_BLOCK
+#define BVM_VM_BLOCK ((size_t)16 * 1024)
+#endif
 
 typedef struct bvm_frame {
   const uint32_t *pc;     /* saved pc (next instruction) while not running */
@@ -129,6 +137,9 @@ struct bvm_vm {
    * counted by bvm_memory_used, not by the collector's debt) */
   size_t mem_free;
   void *freelist[BVMA_NCLASS + 1];
+  /* home area (mem.c): small blocks are carved from home_top up to
+   * home_end, the end of the block holding this record */
+  char *home_top, *home_end;
 
   uint16_t robot_id;
   bvm_state state;
@@ -217,6 +228,12 @@ void *bvmA_realloc(bvm_vm *vm, void *p, size_t osize, size_t nsize);
 /* Return cached free blocks to the allocator: all of them (keep == 0) or
  * as many as needed (largest first) to leave at most keep bytes (mem.c). */
 void bvmA_trim(bvm_vm *vm, size_t keep);
+/* Set up the home area after the record (bvm_new_alloc). */
+void bvmA_home_init(bvm_vm *vm);
+/* Is p inside the VM's own block (record or home area)? */
+static inline int bvmA_inhome(const bvm_vm *vm, const void *p) {
+  return (const char *)p >= (const char *)vm && (const char *)p < vm->home_end;
+}
 /* Allocate a collectable object of `size` bytes with type tag tt, listed
  * in vm->objs.  NULL (error raised) on failure. */
 bvm_gcobj *bvmA_newobj(bvm_vm *vm, unsigned tt, size_t size);

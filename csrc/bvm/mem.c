@@ -15,6 +15,16 @@
  * an automatic collection leaves more cached than live bytes (with a floor),
  * and before a system allocation would bring the held total over the
  * memory limit.
+ *
+ * Home area: the VM record is allocated with BVM_VM_BLOCK bytes, and new
+ * small blocks are carved from the rest of that block (bump allocation)
+ * until it is used up.  What a VM allocates first -- the closures and
+ * tables of its libraries, globals and functions, read by every step --
+ * thus lies in one range next to its record, which bvm_prefetch() fetches
+ * without following a pointer.  Small blocks freed there go to the free
+ * lists like any other, so later steps reuse them, and stay there: trimming
+ * never hands them to the allocator.  bvm_memory_used() counts the whole
+ * block.
  */
 #include <stdlib.h>
 #include <string.h>
@@ -54,14 +64,45 @@ static inline void fl_push(bvm_vm *vm, unsigned c, void *b) {
   POISON(b, (size_t)c * BVMA_GRAN);
 }
 
+void bvmA_home_init(bvm_vm *vm) {
+  size_t rec = (sizeof(bvm_vm) + BVMA_GRAN - 1) & ~(size_t)(BVMA_GRAN - 1);
+  vm->home_top = (char *)vm + rec;
+  vm->home_end = (char *)vm + BVM_VM_BLOCK;
+  POISON(vm->home_top, (size_t)(vm->home_end - vm->home_top));
+}
+
+/* A small block of n bytes from the home area, or NULL when it has no
+ * room left. */
+static inline void *home_alloc(bvm_vm *vm, size_t n) {
+  void *b;
+  n = (n + BVMA_GRAN - 1) & ~(size_t)(BVMA_GRAN - 1);
+  if ((size_t)(vm->home_end - vm->home_top) < n) return NULL;
+  b = vm->home_top;
+  vm->home_top += n;
+  UNPOISON(b, n);
+  return b;
+}
+
 void bvmA_trim(bvm_vm *vm, size_t keep) {
   unsigned c;
   if (vm->mem_free <= keep && keep != 0) return;
-  /* largest classes first, until at most `keep` bytes stay cached */
+  /* largest classes first, until at most `keep` bytes stay cached; home
+   * blocks stay on their list */
   for (c = BVMA_NCLASS; c >= 1 && (keep == 0 || vm->mem_free > keep); c--) {
-    void *b;
-    while ((keep == 0 || vm->mem_free > keep) && (b = fl_pop(vm, c)) != NULL)
-      vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
+    void *b, *home = NULL;
+    while ((keep == 0 || vm->mem_free > keep) && (b = fl_pop(vm, c)) != NULL) {
+      if (bvmA_inhome(vm, b)) {
+        memcpy(b, &home, sizeof home);
+        home = b;
+      } else {
+        vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
+      }
+    }
+    while (home != NULL) {
+      b = home;
+      memcpy(&home, b, sizeof home);
+      fl_push(vm, c, b);
+    }
   }
 }
 
@@ -74,6 +115,7 @@ static inline int over_limit(const bvm_vm *vm, size_t grow) {
  * when the held total would pass the memory limit). */
 static void *sys_alloc(bvm_vm *vm, void *p, size_t osize, size_t n) {
   void *np;
+  if (p == NULL && n <= BVMA_MAX && (np = home_alloc(vm, n)) != NULL) return np;
   if (vm->mem_limit != 0 && vm->mem_free != 0 &&
       vm->mem_used + vm->mem_free + n > vm->mem_limit)
     bvmA_trim(vm, 0);

@@ -83,6 +83,7 @@ cdef extern from "bvm.h":
     size_t bvm_memory_used(const bvm_vm *vm)
     void bvm_gc(bvm_vm *vm)
     void bvm_prefetch(const bvm_vm *vm)
+    void bvm_prefetch_part(const bvm_vm *vm, unsigned part, unsigned nparts)
 
     # values
     bvm_value bvm_nil()

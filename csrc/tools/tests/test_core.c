@@ -450,6 +450,12 @@ static void test_calls(const char *dir) {
   bvm_prefetch(NULL);
   before = bvm_memory_used(vm);
   bvm_prefetch(vm);
+  {
+    unsigned part, nparts;
+    for (nparts = 0; nparts <= 5; nparts++)
+      for (part = 0; part <= nparts; part++) bvm_prefetch_part(vm, part, nparts);
+    bvm_prefetch_part(NULL, 0, 4);
+  }
   CHECK(bvm_memory_used(vm) == before && bvm_get_state(vm) != BVM_STATE_ERROR);
   args[0] = bvm_int(10);
   CHECK(bvm_call_name(vm, "churn", 1, args, &r) == 0 && bvm_int_of(r) == 10);
@@ -511,6 +517,64 @@ static void *fail_alloc(void *ud, void *p, size_t os, size_t ns) {
   return p;
 }
 
+/* allocator that counts its calls and the bytes it holds */
+typedef struct {
+  long calls;
+  size_t used;
+} counting;
+static void *count_alloc(void *ud, void *p, size_t os, size_t ns) {
+  counting *ca = (counting *)ud;
+  ca->calls++;
+  if (ns == 0) {
+    free(p);
+    ca->used -= os;
+    return NULL;
+  }
+  p = realloc(p, ns);
+  if (p) ca->used = ca->used - os + ns;
+  return p;
+}
+
+/* The home area: a VM's first small blocks come from the block of its
+ * record, are reused through the free lists, and never reach the
+ * allocator's free (bvm_gc and bvm_free trim the caches). */
+static void test_home(void) {
+  counting ca = {0, 0};
+  bvm_vm *vm = bvm_new_alloc(7, count_alloc, &ca);
+  long calls;
+  size_t held;
+  int i;
+  CHECK(vm != NULL);
+  bvm_set_global(vm, "t", bvm_nil()); /* the intern set and the name */
+  calls = ca.calls;
+  held = ca.used;
+  CHECK(bvm_memory_used(vm) <= held);
+  for (i = 0; i < 20; i++) { /* small tables: carved from the home area */
+    bvm_value t = bvm_table_new(vm);
+    CHECK(bvm_typeof(t) == BVM_TTABLE);
+    bvm_set_global(vm, "t", t);
+  }
+  CHECK(ca.calls == calls && ca.used == held);
+  CHECK(bvm_memory_used(vm) <= held);
+  bvm_gc(vm); /* frees 19 of them: they stay cached, not freed */
+  CHECK(ca.used == held && bvm_memory_used(vm) <= held);
+  for (i = 0; i < 19; i++) CHECK(bvm_typeof(bvm_table_new(vm)) == BVM_TTABLE);
+  CHECK(ca.used == held);
+  /* past the home area, blocks come from the allocator */
+  for (i = 0; i < 2000; i++) {
+    bvm_value t = bvm_table_new(vm);
+    bvm_table_put(vm, t, bvm_int(0), bvm_get_global(vm, "t"));
+    bvm_set_global(vm, "t", t);
+  }
+  CHECK(ca.used > held && bvm_memory_used(vm) <= ca.used);
+  bvm_set_global(vm, "t", bvm_nil());
+  bvm_gc(vm);
+  CHECK(ca.used < held + 64 * 1024);
+  bvm_prefetch(vm);
+  bvm_free(vm);
+  CHECK(ca.used == 0);
+}
+
 static void test_alloc_failure(const char *dir) {
   long n;
   int survived = 0;
@@ -542,6 +606,7 @@ int main(int argc, char **argv) {
   test_strings();
   test_compare();
   test_calls(dir);
+  test_home();
   test_alloc_failure(dir);
   printf("test_core: %d/%d checks passed\n", checks - failures, checks);
   return failures != 0;

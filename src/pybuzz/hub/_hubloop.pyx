@@ -664,6 +664,7 @@ cdef class HubLoop:
         cdef uint32_t deg
         cdef int32_t row
         cdef bvm_vm *vm
+        cdef bvm_vm *nxt
         cdef BuzzVM bv
         cdef Outbox out = Outbox(n)
         cdef double t0, t1, t_start, vm_acc = 0.0
@@ -692,10 +693,11 @@ cdef class HubLoop:
                 continue
             bv = <BuzzVM>self.vms[k]
             vm = bv.vm
-            if k + 1 < n and self.active[k + 1]:
-                # the next robot's state is cold with thousands of robots:
-                # fetch it while this one runs
-                bvm_prefetch((<BuzzVM>self.vms[k + 1]).vm)
+            # the next robot's state is cold with thousands of robots: fetch
+            # it while this one runs, a slice before each stage (requests in
+            # one burst would stall this robot's own)
+            nxt = (<BuzzVM>self.vms[k + 1]).vm if k + 1 < n and self.active[k + 1] else NULL
+            bvm_prefetch_part(nxt, 0, 4)
             if vm == NULL:          # closed by its owner since set_robots
                 self.active[k] = 0
                 self.errors.append((k, STAGE_NEIGHBORS, _closed_error()))
@@ -722,6 +724,7 @@ cdef class HubLoop:
                     if rc != BVM_OK:
                         self._fail(k, STAGE_MESSAGES, rc)
                         continue
+            bvm_prefetch_part(nxt, 1, 4)
             # 3. incoming messages (listeners run)
             rej0 = bvm_msg_rejected(vm)
             t0 = _now()
@@ -744,6 +747,7 @@ cdef class HubLoop:
                 if rc != BVM_OK:
                     self._fail(k, STAGE_POSE, rc)
                     continue
+            bvm_prefetch_part(nxt, 2, 4)
             # 5. step()
             t0 = _now()
             self._enter(bv)
@@ -762,6 +766,7 @@ cdef class HubLoop:
                 self._fail(k, STAGE_PROCESS_OUT, rc)
                 continue
             vm_acc += _now() - t0
+            bvm_prefetch_part(nxt, 3, 4)
             # 7. collect within the packet budget (2-byte id + (2-byte length + payload)*)
             used = 2
             while True:

@@ -53,7 +53,8 @@
   X(int32_t, bvm_ref, (bvm_vm *, bvm_value))                                              \
   X(bvm_value, bvm_globals_table, (bvm_vm *))                                             \
   X(void, bvm_gc, (bvm_vm *))                                                             \
-  X(void, bvm_prefetch, (const bvm_vm *))
+  X(void, bvm_prefetch, (const bvm_vm *))                                                 \
+  X(void, bvm_prefetch_part, (const bvm_vm *, unsigned, unsigned))
 
 typedef struct {
 #define HUB_API_FIELD(ret, name, args) ret(*name) args;
@@ -116,5 +117,6 @@ static int hub_api_complete(void) {
 #define bvm_globals_table (hub_api.bvm_globals_table)
 #define bvm_gc (hub_api.bvm_gc)
 #define bvm_prefetch (hub_api.bvm_prefetch)
+#define bvm_prefetch_part (hub_api.bvm_prefetch_part)
 
 #endif /* PYBUZZ_HUB_API_H */
