@@ -3,6 +3,7 @@
  * natives, refs, GC, limits, errors, allocation failure).
  *   test_core DIR    DIR holds api_funcs.bo (compiled by run.sh)
  */
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -499,13 +500,16 @@ static void test_calls(const char *dir) {
   bvm_free(vm);
 }
 
-/* allocator that fails after a countdown */
+/* allocator that counts its calls and the bytes it holds, and fails
+ * after a countdown */
 typedef struct {
   long left;
+  long calls;
   size_t used;
 } failing;
 static void *fail_alloc(void *ud, void *p, size_t os, size_t ns) {
   failing *fa = (failing *)ud;
+  fa->calls++;
   if (ns == 0) {
     free(p);
     fa->used -= os;
@@ -517,30 +521,12 @@ static void *fail_alloc(void *ud, void *p, size_t os, size_t ns) {
   return p;
 }
 
-/* allocator that counts its calls and the bytes it holds */
-typedef struct {
-  long calls;
-  size_t used;
-} counting;
-static void *count_alloc(void *ud, void *p, size_t os, size_t ns) {
-  counting *ca = (counting *)ud;
-  ca->calls++;
-  if (ns == 0) {
-    free(p);
-    ca->used -= os;
-    return NULL;
-  }
-  p = realloc(p, ns);
-  if (p) ca->used = ca->used - os + ns;
-  return p;
-}
-
 /* The home area: a VM's first small blocks come from the block of its
  * record, are reused through the free lists, and never reach the
  * allocator's free (bvm_gc and bvm_free trim the caches). */
 static void test_home(void) {
-  counting ca = {0, 0};
-  bvm_vm *vm = bvm_new_alloc(7, count_alloc, &ca);
+  failing ca = {LONG_MAX, 0, 0};
+  bvm_vm *vm = bvm_new_alloc(7, fail_alloc, &ca);
   long calls;
   size_t held;
   int i;
@@ -579,7 +565,7 @@ static void test_alloc_failure(const char *dir) {
   long n;
   int survived = 0;
   for (n = 0; n < 1500; n += 5) {
-    failing fa = {n, 0};
+    failing fa = {n, 0, 0};
     int rc;
     bvm_vm *vm = load(dir, "api_funcs.bo", fail_alloc, &fa, &rc);
     if (vm != NULL) {
