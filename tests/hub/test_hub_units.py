@@ -206,6 +206,38 @@ function step() {
     np.testing.assert_array_equal(hub.last_call("velocity", 3)[1], [0.5, -1, 2])
 
 
+def test_hook_call_records_keep_order_types_and_snapshots():
+    """Numeric calls (kept as C records) and calls with other arguments
+    (snapshotted at once) come back in call order, with Buzz's types."""
+    script = """
+t = {.v = 1}
+function init() {}
+function step() {
+  goto(1, 0.1, nil)
+  goto("far", 2)
+  t.v = t.v + 1
+  set_led(t)
+  t.v = 99
+  set_led(1, 2, 3, 4, 5, 6, 7)
+  goto(-7, nil)
+}
+"""
+    hub = pybuzz.CommHub(comm_range=1.0, hooks=("goto", "set_led"))
+    hub.spawn([4], script)
+    hub.step(np.zeros((1, 3)))
+    calls = hub.outputs[4]
+    assert calls == [("goto", (1, 0.10000000149011612, None)), ("goto", ("far", 2)),
+                     ("set_led", ({"v": 2},)), ("set_led", (1, 2, 3, 4, 5, 6, 7)),
+                     ("goto", (-7, None))]
+    assert [type(a) for a in calls[0][1]] == [int, float, type(None)]
+    np.testing.assert_array_equal(hub.last_call("goto", 3), [[-7.0, np.nan, np.nan]])
+    np.testing.assert_array_equal(hub.last_call("set_led", 2), [[1.0, 2.0]])
+    np.testing.assert_array_equal(hub.last_call("nothing", 1), [[np.nan]])
+    hub.step(np.zeros((1, 3)))          # a new step replaces the calls
+    assert hub.outputs[4][2] == ("set_led", ({"v": 100},))
+    assert len(hub.outputs[4]) == 5
+
+
 def test_script_defined_hook_names_are_left_alone(lines):
     script = """
 function goto(x, y) { log("my goto ", x, y) }

@@ -121,6 +121,17 @@ DEF N_POSE_NAMES = 9
 DEF NAME_STEP = 9
 
 
+DEF REC_MAXARGS = 6
+
+
+cdef struct _CallRec:
+    int32_t hook                    # index in Recorder.hooks
+    int32_t obj                     # >= 0: the args tuple is Recorder.objs[obj]
+    int32_t argc
+    uint8_t tags[REC_MAXARGS]       # BVM_TINT, BVM_TFLOAT or BVM_TNIL
+    double vals[REC_MAXARGS]
+
+
 @cython.final
 cdef class Recorder:
     """Per-robot host state of the hub: hook-call recording and cached names.
@@ -130,10 +141,16 @@ cdef class Recorder:
     recording natives stay valid as long as the VM (they are kept in the
     VM's hook list); after :meth:`detach` they record nothing.
 
+    A call whose arguments are all numbers or nil (``goto(x, y)``, the
+    common case) is kept in a C record; the Python tuples are built when
+    ``calls`` is read, and :meth:`last_numeric` reads the records directly.
+    Thousands of robots stepping without anyone reading their calls thus
+    create no Python objects.  Calls with other arguments are snapshotted
+    when they are made, as the values may change or be collected later.
+
     The names the loop needs in every step (pose fields, ``step``) are
     interned and pinned in the VM the first time they are needed.
     """
-    cdef public list calls
     #: build the ``pose`` tables for this robot (False: its code never names ``pose``)
     cdef public bint publish_pose
     cdef BuzzVM vm
@@ -142,15 +159,127 @@ cdef class Recorder:
     cdef bint have_step_name        # names[NAME_STEP] is pinned
     cdef uint32_t step_hint         # where step was found in the globals
     cdef bvm_value names[N_NAMES]
+    cdef list hooks                 # registered hook names, by index
+    cdef _CallRec *recs             # recs[0 .. nrec): this step's calls
+    cdef int nrec, caprec
+    cdef list objs                  # snapshotted argument tuples
+    cdef list cache                 # the calls as a list, until the next call
 
     def __cinit__(self, BuzzVM vm):
         self.vm = vm
-        self.calls = []
         self.detached = False
         self.publish_pose = True
         self.have_pose_names = False
         self.have_step_name = False
         self.step_hint = 0
+        self.hooks = []
+        self.recs = NULL
+        self.nrec = self.caprec = 0
+        self.objs = []
+        self.cache = None
+
+    def __dealloc__(self):
+        free(self.recs)
+
+    @property
+    def calls(self):
+        """This step's hook calls: a list of ``(hook name, args tuple)``."""
+        cdef int i, j
+        cdef _CallRec *r
+        cdef tuple args
+        if self.cache is None:
+            out = []
+            for i in range(self.nrec):
+                r = &self.recs[i]
+                if r.obj >= 0:
+                    args = self.objs[r.obj]
+                else:
+                    args = PyTuple_New(r.argc)
+                    for j in range(r.argc):
+                        if r.tags[j] == BVM_TINT:
+                            v = <int32_t>r.vals[j]
+                        elif r.tags[j] == BVM_TFLOAT:
+                            v = r.vals[j]
+                        else:
+                            v = None
+                        Py_INCREF(v)
+                        PyTuple_SET_ITEM(args, j, v)
+                out.append((self.hooks[r.hook], args))
+            self.cache = out
+        return self.cache
+
+    def last_numeric(self, name, double[::1] row not None):
+        """Write the numeric arguments of this step's last ``name(...)`` call
+        into ``row`` (one per element; others stay as they are).  True if
+        there was such a call."""
+        cdef int i, j, n = <int>row.shape[0]
+        cdef _CallRec *r
+        for i in range(self.nrec - 1, -1, -1):
+            r = &self.recs[i]
+            if self.hooks[r.hook] != name:
+                continue
+            if r.obj >= 0:
+                for j, a in enumerate(self.objs[r.obj][:n]):
+                    if isinstance(a, (int, float)):
+                        row[j] = a
+            else:
+                for j in range(min(n, r.argc)):
+                    if r.tags[j] != BVM_TNIL:
+                        row[j] = r.vals[j]
+            return True
+        return False
+
+    cdef inline void clear(self) noexcept:
+        """Forget the calls of the last step."""
+        if self.nrec:
+            self.nrec = 0
+            self.cache = None
+            if self.objs:
+                self.objs = []
+
+    cdef int add(self, int hook, int argc, const bvm_value *argv) except -1:
+        """Record a call (snapshotting its arguments unless all are numbers or nil)."""
+        cdef int i
+        cdef bvm_type t
+        cdef _CallRec *r
+        cdef bint scalar = argc <= REC_MAXARGS
+        cdef tuple args
+        for i in range(argc if scalar else 0):
+            t = bvm_typeof(argv[i])
+            if t != BVM_TINT and t != BVM_TFLOAT and t != BVM_TNIL:
+                scalar = False
+                break
+        if self.nrec == self.caprec:
+            r = <_CallRec *>realloc(self.recs, (2 * self.caprec + 4) * sizeof(_CallRec))
+            if r == NULL:
+                raise MemoryError()
+            self.recs = r
+            self.caprec = 2 * self.caprec + 4
+        r = &self.recs[self.nrec]
+        r.hook = hook
+        r.argc = argc
+        r.obj = -1
+        if scalar:
+            for i in range(argc):
+                t = bvm_typeof(argv[i])
+                r.tags[i] = <uint8_t>t
+                if t == BVM_TINT:
+                    r.vals[i] = bvm_int_of(argv[i])
+                elif t == BVM_TFLOAT:
+                    r.vals[i] = <double>bvm_float_of(argv[i])
+                else:
+                    r.vals[i] = 0.0
+        else:
+            args = PyTuple_New(argc)
+            for i in range(argc):
+                v = _snapshot(self.vm, argv[i], 0)
+                Py_INCREF(v)
+                PyTuple_SET_ITEM(args, i, v)
+            r.obj = len(self.objs)
+            self.objs.append(args)
+        self.nrec += 1
+        self.cache = None
+        return 0
 
     def register(self, name):
         """Register ``name`` in the VM as a recording native (VM must be loaded)."""
@@ -158,18 +287,20 @@ cdef class Recorder:
         cdef int rc
         h.rec = self
         h.name = str(name)
+        h.idx = len(self.hooks)
         cname = h.name.encode("utf-8")
         if self.vm.vm == NULL or bvm_module_of(self.vm.vm) == NULL:
             raise RuntimeError("Recorder.register needs a loaded VM")
         rc = bvm_register(self.vm.vm, cname, _rec_cb, <void *>h)
         if rc != BVM_OK:
             self.vm._raise_error()
+        self.hooks.append(h.name)
         self.vm._hooks.append(h)     # lives as long as the VM's natives
 
     def detach(self):
         """Stop recording (the robot left the hub; its VM may still be used)."""
         self.detached = True
-        self.calls = []
+        self.clear()
 
     cdef inline int pose_names(self, bvm_vm *vm) noexcept:
         """Pin the pose names (once); BVM_OK or an error code."""
@@ -202,24 +333,17 @@ cdef class Recorder:
 cdef class _RecHook:
     cdef Recorder rec
     cdef str name
+    cdef int idx
 
 
 cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
                  const bvm_value *argv, bvm_value *ret) noexcept:
     cdef _RecHook h = <_RecHook>ud
-    cdef int i
-    cdef tuple args
+    ret[0] = bvm_nil()
     if h.rec.detached:
-        ret[0] = bvm_nil()
         return BVM_OK
     try:
-        args = PyTuple_New(argc)
-        for i in range(argc):
-            v = _snapshot(h.rec.vm, argv[i], 0)
-            Py_INCREF(v)
-            PyTuple_SET_ITEM(args, i, v)
-        h.rec.calls.append((h.name, args))
-        ret[0] = bvm_nil()
+        h.rec.add(h.idx, argc, argv)
         return BVM_OK
     except BaseException as exc:
         text = (type(exc).__name__ + ": " + str(exc)).encode("utf-8", "replace").replace(b"\0", b"?")
@@ -687,8 +811,7 @@ cdef class HubLoop:
             out.ids[k] = self.ids[k]
             out.mptr[k + 1] = out.mptr[k]
             rec = <Recorder>self.recorders[k]
-            if rec.calls:
-                rec.calls = []
+            rec.clear()
             if not self.active[k]:
                 continue
             bv = <BuzzVM>self.vms[k]

@@ -282,12 +282,7 @@ class CommHub:
         ``name(...)`` call in the last step (NaN: not called / not a number)."""
         out = np.full((len(self._robots), nargs), np.nan)
         for k, r in enumerate(self._robots):
-            for hook, args in reversed(r.recorder.calls):
-                if hook == name:
-                    for j, a in enumerate(args[:nargs]):
-                        if isinstance(a, (int, float)):
-                            out[k, j] = a
-                    break
+            r.recorder.last_numeric(name, out[k])
         return out
 
     def sent_messages(self, robot_id: int) -> list[bytes]:
