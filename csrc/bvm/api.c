@@ -472,7 +472,7 @@ void bvm_prefetch_part(const bvm_vm *vm, unsigned part, unsigned nparts) {
   if (vm->stack != NULL && !bvmA_inhome(vm, vm->stack)) prefetch_range(vm->stack, 256);
   if (vm->frames != NULL && !bvmA_inhome(vm, vm->frames)) prefetch_range(vm->frames, 64);
   if (vm->mod != NULL && vm->gcache != NULL && !bvmA_inhome(vm, vm->gcache)) {
-    size_t n = 2 * sizeof(uint32_t) * vm->mod->nstrings;
+    size_t n = 2 * sizeof(uint32_t) * kstr_count(vm->mod);
     prefetch_range(vm->gcache, n < 1024 ? n : 1024);
   }
   if (vm->globals != NULL && !bvmA_inhome(vm, vm->globals->node)) {

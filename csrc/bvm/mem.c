@@ -87,13 +87,15 @@ void bvmA_trim(bvm_vm *vm, size_t keep) {
   unsigned c;
   if (vm->mem_free <= keep && keep != 0) return;
   /* largest classes first, until at most `keep` bytes stay cached; home
-   * blocks stay on their list */
+   * blocks stay on their list (set aside meanwhile, still counted) */
   for (c = BVMA_NCLASS; c >= 1 && (keep == 0 || vm->mem_free > keep); c--) {
     void *b, *home = NULL;
-    while ((keep == 0 || vm->mem_free > keep) && (b = fl_pop(vm, c)) != NULL) {
+    size_t aside = 0;
+    while ((keep == 0 || vm->mem_free + aside > keep) && (b = fl_pop(vm, c)) != NULL) {
       if (bvmA_inhome(vm, b)) {
         memcpy(b, &home, sizeof home);
         home = b;
+        aside += (size_t)c * BVMA_GRAN;
       } else {
         vm->alloc(vm->alloc_ud, b, (size_t)c * BVMA_GRAN, 0);
       }
