@@ -253,6 +253,7 @@ int bvm_execute(bvm_vm *vm) {
   if (vm->state == BVM_STATE_DONE || vm->main_done) return BVM_OK;
   if (vm->running_main) return bvmE_raise(vm, BVM_ERR_STATE, "the top level is already running");
   vm->icount = 0;
+  bvmV_limit_reset(vm);
   if (bvmV_reserve(vm, 1) != BVM_OK) return (int)vm->err_code;
   c = bvmF_new(vm, 0, 0, BVMV_NIL, 0);
   if (c == NULL) return (int)vm->err_code;
@@ -292,7 +293,10 @@ int bvm_call(bvm_vm *vm, bvm_value closure, int argc, const bvm_value *argv, bvm
   for (i = 0; i < argc; i++) vm->stack[fidx + 1 + (uint32_t)i] = argv[i] == BVMV_ABSENT ? BVMV_NIL : argv[i];
   vm->top = fidx + 1 + (uint32_t)argc;
   bvmG_hostcheck(vm);
-  if (vm->centry == 0) vm->icount = 0;
+  if (vm->centry == 0) {
+    vm->icount = 0;
+    bvmV_limit_reset(vm);
+  }
   if (vm->centry >= BVM_MAX_CENTRY) {
     vm->top = fidx;
     return bvmE_raise(vm, BVM_ERR_STACK, "call depth exceeded (too many nested native calls)");
@@ -327,7 +331,13 @@ int bvm_call_name(bvm_vm *vm, const char *name, int argc, const bvm_value *argv,
 /* ------------------------------------------------------------ limits */
 void bvm_set_budget(bvm_vm *vm, uint64_t instructions) {
   vm->budget = instructions;
-  vm->ilimit = instructions ? instructions : UINT64_MAX;
+  bvmV_limit_reset(vm);
+}
+void bvm_set_check(bvm_vm *vm, bvm_check_fn fn, void *ud, uint64_t every) {
+  vm->check = fn;
+  vm->check_ud = ud;
+  vm->check_every = every ? every : 65536u;
+  bvmV_limit_reset(vm);
 }
 uint64_t bvm_instructions_executed(const bvm_vm *vm) { return vm->icount; }
 void bvm_set_max_depth(bvm_vm *vm, uint32_t depth) { vm->max_depth = depth ? depth : 1; }

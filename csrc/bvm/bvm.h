@@ -150,6 +150,14 @@ int bvm_raise(bvm_vm *vm, bvm_error code, const char *fmt, ...)
  * where it ran out; the VM stays usable after bvm_clear_error(). */
 void bvm_set_budget(bvm_vm *vm, uint64_t instructions);
 uint64_t bvm_instructions_executed(const bvm_vm *vm); /* during the last entry */
+/* A host check (an interrupt request, a wall-time watchdog): while a script
+ * runs, fn(vm, ud) is called about every `every` instructions, at the places
+ * where the budget is checked (backward jumps and calls), so it costs nothing
+ * in between.  It returns BVM_OK to go on, or an error raised with bvm_raise,
+ * which stops the script like any runtime error (the VM stays usable).
+ * fn = NULL removes it; every = 0 means 65536. */
+typedef int (*bvm_check_fn)(bvm_vm *vm, void *ud);
+void bvm_set_check(bvm_vm *vm, bvm_check_fn fn, void *ud, uint64_t every);
 /* Maximum call depth (script and native frames), default 1000. */
 void bvm_set_max_depth(bvm_vm *vm, uint32_t depth);
 /* Memory cap in bytes for this VM; 0 = unlimited (default).  Going over it

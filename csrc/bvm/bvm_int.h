@@ -196,7 +196,10 @@ struct bvm_vm {
   /* instruction budget */
   uint64_t icount;
   uint64_t budget;       /* 0 = unlimited */
-  uint64_t ilimit;       /* budget or UINT64_MAX */
+  uint64_t ilimit;       /* next stop of the counter: budget or next check */
+  bvm_check_fn check;    /* host check (NULL: none) */
+  void *check_ud;
+  uint64_t check_every;  /* instructions between two checks */
 
   /* host refs (free list threaded through int values) */
   bvm_value *refs;
@@ -426,6 +429,11 @@ int bvmV_reserve(bvm_vm *vm, uint32_t n);
 int bvmV_call(bvm_vm *vm, uint32_t fidx, int argc);
 /* Execute frames until the frame count drops to stop_frames. */
 int bvmV_run(bvm_vm *vm, uint32_t stop_frames);
+/* The instruction counter reached vm->ilimit: raises BVM_ERR_BUDGET when the
+ * budget is used up, else runs the host check and sets the next stop. */
+int bvmV_limit(bvm_vm *vm);
+/* Sets vm->ilimit for a new count from vm->icount (entry, budget change). */
+void bvmV_limit_reset(bvm_vm *vm);
 
 /* Temporary GC roots on the value stack for natives: pushes n values
  * (copies of vals, or nil when vals is NULL) and returns the stack index of

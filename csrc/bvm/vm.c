@@ -330,6 +330,26 @@ static BVM_FORCEINLINE int cmp_res(uint32_t op, bvm_value a, bvm_value b) {
 #pragma GCC diagnostic ignored "-Wpedantic"
 #endif
 
+void bvmV_limit_reset(bvm_vm *vm) {
+  uint64_t lim = vm->budget ? vm->budget : UINT64_MAX;
+  if (vm->check != NULL && vm->icount + vm->check_every < lim) lim = vm->icount + vm->check_every;
+  vm->ilimit = lim;
+}
+
+int bvmV_limit(bvm_vm *vm) {
+  int rc;
+  if (vm->budget != 0 && vm->icount >= vm->budget) return bvmE_raise(vm, BVM_ERR_BUDGET, "%s", "");
+  if (vm->check != NULL) {
+    rc = vm->check(vm, vm->check_ud);
+    if (rc != BVM_OK) {
+      if (vm->err_code == BVM_OK) bvmE_raise(vm, (bvm_error)rc, "host check failed");
+      return (int)vm->err_code;
+    }
+  }
+  bvmV_limit_reset(vm);
+  return BVM_OK;
+}
+
 int bvmV_run(bvm_vm *vm, uint32_t stop) {
   const bvm_module *m = vm->mod;
   const uint32_t *code = vm->code;
@@ -393,7 +413,8 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
     COUNT();                                                                  \
     seg = t_;                                                                 \
     if (t_ < pc) {                                                            \
-      if (BVM_UNLIKELY(vm->icount >= vm->ilimit)) RAISE(BVM_ERR_BUDGET, "%s", ""); \
+      if (BVM_UNLIKELY(vm->icount >= vm->ilimit) && (rc = bvmV_limit(vm)) != BVM_OK) \
+        goto error;                                                           \
       GCCHECK();                                                              \
     }                                                                         \
     pc = t_;                                                                  \
@@ -739,7 +760,7 @@ redispatch:
     seg = pc;
     if (BVM_UNLIKELY(!bvmV_isclosure(fv)))
       RAISE(BVM_ERR_TYPE, "expected closure, got %s", bvm_type_name(bvmV_type(fv)));
-    if (BVM_UNLIKELY(vm->icount >= vm->ilimit)) RAISE(BVM_ERR_BUDGET, "%s", "");
+    if (BVM_UNLIKELY(vm->icount >= vm->ilimit) && (rc = bvmV_limit(vm)) != BVM_OK) goto error;
     if (BVM_UNLIKELY(vm->depth >= vm->max_depth)) RAISE(BVM_ERR_STACK, "call depth exceeded");
     GCCHECK();
     cl = bvmF_of(fv);

@@ -9,6 +9,7 @@ from pybuzz.cbvm cimport bvm_vm, bvm_value, bvm_module
 cdef class BuzzModule:
     cdef bvm_module *mod
     cdef readonly bytes bytecode
+    cdef object _names
 
 
 cdef class BuzzVM:
@@ -20,9 +21,13 @@ cdef class BuzzVM:
     cdef dict _hook_by_id
     cdef list _pending_register
     cdef object _bytecode
+    cdef object _module
     cdef object _include_path
     cdef object _seed
     cdef int _depth
+    cdef double _watchdog           # seconds per entry (0: off)
+    cdef double _deadline           # monotonic time the running entry must end by
+    cdef bytes _watchdog_msg
     cdef object _budget
     cdef object _max_depth
     cdef object _memory_limit
@@ -31,6 +36,8 @@ cdef class BuzzVM:
     cdef int _check_open(self) except -1
     cdef int _raise_error(self) except -1
     cdef int _after_entry(self, int rc) except -1
+    cdef void _begin(self, bint arm) noexcept
+    cdef bint _end(self, int rc) noexcept
     cdef object _to_py(self, bvm_value v)
     cdef bvm_value _from_py(self, object x, dict memo=*) except? 0
     cdef bvm_value _key_from(self, object k) except? 0

@@ -25,6 +25,8 @@ from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
 from libc.string cimport strlen
 from cpython.mem cimport PyMem_Malloc, PyMem_Free
 from cpython.ref cimport PyObject
+from cpython.exc cimport PyErr_CheckSignals
+from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from pybuzz.cbvm cimport *
 
@@ -80,7 +82,6 @@ ERROR_CODE_NAMES = ("NONE", "INSTR", "STACK", "LNUM", "PC", "FLIST", "TYPE", "ST
                     "SWARM", "ARITH", "BUDGET", "MEMORY", "HOST", "STATE", "MESSAGE")
 _CODE_NUMBERS = {name: i for i, name in enumerate(ERROR_CODE_NAMES)}
 _STATE_NAMES = ("nocode", "ready", "done", "error")
-_MAGIC = b"\x89BZC"
 _Mapping = collections.abc.Mapping
 _POS_KINDS = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
 
@@ -227,6 +228,31 @@ cdef int _hook_failed(BuzzVM owner, bvm_vm *vm, object exc) noexcept:
         return bvm_raise(vm, BVM_ERR_HOST, "%s", b"exception in a Python hook")
 
 
+cdef inline double _monotonic() noexcept nogil:
+    cdef timespec ts
+    clock_gettime(CLOCK_MONOTONIC, &ts)
+    return <double>ts.tv_sec + <double>ts.tv_nsec * 1e-9
+
+
+#: instructions between two host checks (Ctrl-C, watchdog): well under a
+#: millisecond of VM time
+_CHECK_EVERY = 1 << 15
+
+
+cdef int _check_cb(bvm_vm *vm, void *ud) noexcept:
+    """The VM's periodic host check: pending signals (Ctrl-C) and the watchdog."""
+    cdef BuzzVM self = <BuzzVM>ud
+    if self._deadline > 0.0 and _monotonic() > self._deadline:
+        return bvm_raise(vm, BVM_ERR_BUDGET, "%s", <const char *>self._watchdog_msg)
+    try:
+        PyErr_CheckSignals()
+    except BaseException as exc:
+        # KeyboardInterrupt and friends propagate unchanged (_raise_error)
+        self._pending_exc = exc
+        return bvm_raise(vm, BVM_ERR_HOST, "%s", b"interrupted")
+    return BVM_OK
+
+
 cdef void _print_cb(void *ud, const char *line, size_t n) noexcept:
     """Output of Buzz's ``log``: one line, without its newline."""
     cdef BuzzVM self = <BuzzVM>ud
@@ -270,6 +296,19 @@ cdef class BuzzModule:
             self.mod = NULL
 
     @property
+    def names(self):
+        """The names the module's code can use (its string table, as the
+        compiler wrote it): a ``frozenset`` of ``str``.  ``"pose" in
+        mod.names`` tells whether the script can read the ``pose`` global."""
+        if self._names is None:
+            from pybuzz.compiler.bytecode import Module
+
+            self._names = frozenset(
+                s.decode("utf-8", "surrogateescape") if isinstance(s, bytes) else s
+                for s in Module.from_bytes(self.bytecode).strings)
+        return self._names
+
+    @property
     def memory(self):
         """Bytes held by the module (shared by every VM that loads it)."""
         return bvm_module_memory(self.mod)
@@ -289,7 +328,7 @@ cdef class BuzzVM:
     """One Buzz virtual machine (one robot).
 
     ``BuzzVM(robot_id=1, script=None, *, log=None, include_path=None,
-    budget=None, max_depth=1000, memory_limit=None, seed=None)``
+    budget=None, max_depth=1000, memory_limit=None, seed=None, watchdog=None)``
 
     * ``script``: loaded at once with :meth:`load` when given;
     * ``log``: callable receiving each line written by Buzz's ``log(...)``
@@ -299,18 +338,29 @@ cdef class BuzzVM:
       unlimited); ``max_depth``: maximum call depth; ``memory_limit``: cap on
       the bytes this VM may allocate (``None``: unlimited);
     * ``seed``: when given, ``math.rng.setseed(seed)`` is called after loading
-      and before the top level runs.
+      and before the top level runs;
+    * ``watchdog``: longest wall time (seconds) of one entry call (``load``,
+      ``call``, ``step``); a script still running then stops with a
+      :class:`~pybuzz.BuzzBudgetError` (``None``: no limit).
+
+    Ctrl-C (SIGINT) is honoured while a script runs: the running call stops
+    with :class:`KeyboardInterrupt` within a fraction of a millisecond of VM
+    time, and the VM stays usable.
     """
 
     def __cinit__(self, *args, **kwargs):
         self.vm = NULL
         self._depth = 0
+        self._watchdog = 0.0
+        self._deadline = 0.0
+        self._watchdog_msg = b""
         self._hooks = []
         self._hook_by_id = {}
         self._pending_register = []
 
     def __init__(self, int robot_id=1, script=None, *, log=None, include_path=None,
-                 budget=None, max_depth=1000, memory_limit=None, seed=None):
+                 budget=None, max_depth=1000, memory_limit=None, seed=None,
+                 watchdog=None):
         if self.vm != NULL:
             raise BuzzStateError("invalid state: BuzzVM.__init__ called twice")
         if not 0 <= robot_id <= 0xFFFF:
@@ -324,6 +374,8 @@ cdef class BuzzVM:
         self._include_path = include_path
         self._seed = seed
         bvm_set_print(self.vm, _print_cb, <void *>self)
+        bvm_set_check(self.vm, _check_cb, <void *>self, _CHECK_EVERY)
+        self.watchdog = watchdog
         self.budget = budget
         self.max_depth = max_depth
         self.memory_limit = memory_limit
@@ -389,6 +441,25 @@ cdef class BuzzVM:
             text = type(exc).__name__ + (": " + str(exc) if str(exc) else "")
             raise BuzzHostError(f"host function error: {text}", code="HOST") from exc
         return 0
+
+    cdef void _begin(self, bint arm) noexcept:
+        """Enter the VM (before bvm_execute / bvm_call* / bvm_process_*).
+
+        At the outermost entry the pending host errors are forgotten and,
+        with ``arm``, the watchdog's deadline starts (a host that runs one
+        robot step as several entries arms it at the first only).
+        """
+        if self._depth == 0:
+            self._pending_exc = None
+            self._log_exc = None
+            if arm:
+                self._deadline = _monotonic() + self._watchdog if self._watchdog > 0 else 0.0
+        self._depth += 1
+
+    cdef bint _end(self, int rc) noexcept:
+        """Leave the VM; true when the entry succeeded (else call _after_entry)."""
+        self._depth -= 1
+        return rc == BVM_OK and bvm_get_state(self.vm) != BVM_STATE_ERROR and self._log_exc is None
 
     cdef object _wrap(self, object cls, bvm_value v):
         cdef _Handle h = cls.__new__(cls)
@@ -587,17 +658,14 @@ cdef class BuzzVM:
                     if keep is None:
                         keep = []
                     keep.append(ref)
-            if self._depth == 0:
-                self._pending_exc = None
-                self._log_exc = None
-            self._depth += 1
+            self._begin(True)
             try:
                 if name is None:
                     rc = bvm_call(self.vm, fn, argc, argv, &ret)
                 else:
                     rc = bvm_call_name(self.vm, name, argc, argv, &ret)
             finally:
-                self._depth -= 1
+                self._end(BVM_OK)
             self._after_entry(rc)
             return self._to_py(ret)
         finally:
@@ -608,34 +676,6 @@ cdef class BuzzVM:
                 PyMem_Free(argv)
 
     # ------------------------------------------------------- loading
-    def _resolve(self, x):
-        """``(bytecode, module_or_None)`` for anything :meth:`load` accepts."""
-        from pybuzz import compiler
-
-        if isinstance(x, BuzzModule):
-            return (<BuzzModule>x).bytecode, x
-        if isinstance(x, (bytes, bytearray, memoryview)):
-            return bytes(x), None
-        if isinstance(x, str) and ("\n" in x or not x.endswith((".bzz", ".bo"))):
-            return compiler.compile_source(x, filename="<string>",
-                                           include_path=self._include_path), None
-        if isinstance(x, (str, os.PathLike)):
-            path = os.fspath(x)
-            if isinstance(path, bytes):
-                path = os.fsdecode(path)
-            if path.endswith(".bo"):
-                with open(path, "rb") as f:
-                    return f.read(), None
-            if not path.endswith(".bzz"):
-                with open(path, "rb") as f:
-                    head = f.read(4)
-                if head == _MAGIC:
-                    with open(path, "rb") as f:
-                        return f.read(), None
-            return compiler.compile_file(path, include_path=self._include_path), None
-        raise TypeError(f"cannot load a {type(x).__name__}: expected a path, "
-                        "source text (str) or bytecode (bytes)")
-
     def load(self, x):
         """Load a script and run its top level.
 
@@ -654,12 +694,14 @@ cdef class BuzzVM:
                                  code="STATE")
         if self._depth:
             raise BuzzStateError("invalid state: the VM is running", code="STATE")
-        data, m = self._resolve(x)
-        mod = m if m is not None else BuzzModule(data)
+        from pybuzz.loader import load_module
+
+        mod = load_module(x, include_path=self._include_path)
         rc = bvm_load(self.vm, mod.mod)
         if rc != BVM_OK:
             self._raise_error()
         self._bytecode = mod.bytecode
+        self._module = mod
         if self._seed is not None:
             self._setseed(self._seed)
         rc = bvm_open_log(self.vm)
@@ -671,13 +713,11 @@ cdef class BuzzVM:
             rc = bvm_register(self.vm, _cname(name), _hook_cb, <void *>h)
             if rc != BVM_OK:
                 self._raise_error()
-        self._pending_exc = None
-        self._log_exc = None
-        self._depth += 1
+        self._begin(True)
         try:
             rc = bvm_execute(self.vm)
         finally:
-            self._depth -= 1
+            self._end(BVM_OK)
         self._after_entry(rc)
 
     def _setseed(self, seed):
@@ -734,6 +774,11 @@ cdef class BuzzVM:
         return BuzzGlobals(self)     # not cached: no reference cycle VM <-> proxy
 
     @property
+    def module(self):
+        """The loaded :class:`BuzzModule` (``None`` before :meth:`load`)."""
+        return self._module
+
+    @property
     def bytecode(self):
         """The loaded module as bytes (``None`` before :meth:`load`)."""
         return self._bytecode
@@ -778,6 +823,23 @@ cdef class BuzzVM:
             raise ValueError("budget must be >= 0 or None")
         bvm_set_budget(self.vm, <uint64_t>(value or 0))
         self._budget = value or None
+
+    @property
+    def watchdog(self):
+        """Longest wall time (s) of one entry call (``None``: no limit)."""
+        return self._watchdog if self._watchdog > 0 else None
+
+    @watchdog.setter
+    def watchdog(self, value):
+        if value is None or value == 0:
+            self._watchdog = 0.0
+            return
+        value = float(value)
+        if not value > 0:
+            raise ValueError("watchdog must be > 0 seconds or None")
+        self._watchdog = value
+        self._watchdog_msg = (f"ran longer than the {value * 1000:g} ms wall-time watchdog"
+                              .encode("ascii"))
 
     @property
     def max_depth(self):

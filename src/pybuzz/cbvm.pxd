@@ -77,6 +77,8 @@ cdef extern from "bvm.h":
 
     # limits
     void bvm_set_budget(bvm_vm *vm, uint64_t instructions)
+    ctypedef int (*bvm_check_fn)(bvm_vm *vm, void *ud) noexcept
+    void bvm_set_check(bvm_vm *vm, bvm_check_fn fn, void *ud, uint64_t every)
     uint64_t bvm_instructions_executed(const bvm_vm *vm)
     void bvm_set_max_depth(bvm_vm *vm, uint32_t depth)
     void bvm_set_memory_limit(bvm_vm *vm, size_t bytes)

@@ -125,6 +125,18 @@ def test_infinite_positions_are_rejected() -> None:
         neighbor_graph(np.array([[0.0, 0, 0], [np.inf, 0, 0]]), 1.0)
 
 
+def test_unknown_positions_see_nobody_and_nobody_sees_them() -> None:
+    # row 1 is a robot whose position is unknown (NaN): it has no neighbour,
+    # and the others do not count it, although the origin is near them
+    pos = np.array([[0.0, 0, 0], [np.nan, 0, 0], [0.5, 0, 0], [0.0, np.nan, np.nan]])
+    g = neighbor_graph(pos, 1.0)
+    assert g.neighbors_of(0).tolist() == [2]
+    assert g.neighbors_of(1).tolist() == []
+    assert g.neighbors_of(2).tolist() == [0]
+    assert g.neighbors_of(3).tolist() == []
+    assert g.distance.tolist() == [0.5, 0.5]
+
+
 def test_kernel_rejects_bad_pairs() -> None:
     from pybuzz.hub import _geometry
 

@@ -62,7 +62,7 @@ function step() { d = neighbors.get(1).distance  az = neighbors.get(1).azimuth }
 
 def test_bad_positions_are_rejected():
     with pytest.raises(ValueError, match="must be finite"):
-        neighbor_graph(np.array([[0.0, np.nan, 0]]), 1.0)
+        neighbor_graph(np.array([[0.0, -np.inf, 0]]), 1.0)
     with pytest.raises(ValueError, match=r"shape \(N, 3\)"):
         neighbor_graph(np.zeros((3, 4)), 1.0)
 
@@ -144,7 +144,8 @@ def test_pose_is_built_only_for_scripts_that_name_it():
                                 "function never() { return pose }")
     hub.step(np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]))
     assert "pose" not in without.globals
-    assert with_pose.globals["pose"]["position"] == {"x": 4.0, "y": 5.0, "z": 6.0}
+    assert with_pose.globals["pose"]["position"] == {"x": 4.0, "y": 5.0, "z": 6.0,
+                                                     "altitude": 6.0}
     hub.close()
 
 
@@ -196,14 +197,45 @@ function step() {
     hub = pybuzz.CommHub(comm_range=1.0)
     hub.spawn([1, 2, 3], script)
     hub.step(line_positions(3))
-    assert hub.outputs == {1: [("goto", (1.5, 1))],
-                           2: [("velocity", (0.5, -1, 2)), ("goto", ({"x": 1, "y": "a"},))],
+    # the robot I/O contract: calls are recorded under the hook's name
+    # (velocity is an alias of set_velocity); goto with one table argument
+    # is an error at the call
+    assert hub.outputs == {1: [("goto", (1.5, 1))], 2: [("set_velocity", (0.5, -1, 2))],
                            3: []}
+    assert [(e.robot_id, str(e.error)) for e in hub.errors] == [
+        (2, '<string>:7:39: wrong number of local variables: goto(table): '
+            'expected 2 or 3 numbers')]
+    assert hub.commands(1) == [pybuzz.Command("goto", (1.5, 1.0))]
     hub.step(line_positions(3))
     assert hub.outputs[1] == [("goto", (1.5, 2))]
     np.testing.assert_array_equal(hub.last_call("goto", 2),
                                   [[1.5, 2.0], [np.nan, np.nan], [np.nan, np.nan]])
-    np.testing.assert_array_equal(hub.last_call("velocity", 3)[1], [0.5, -1, 2])
+    hub2 = pybuzz.CommHub(comm_range=1.0)
+    hub2.spawn([1], "function init() {}\nfunction step() { velocity(0.5, -1, 2) }")
+    hub2.step(np.zeros((1, 3)))
+    np.testing.assert_array_equal(hub2.last_call("velocity", 3)[0], [0.5, -1, 2])
+    np.testing.assert_array_equal(hub2.last_call("set_velocity", 3)[0], [0.5, -1, 2])
+
+
+@pytest.mark.parametrize("call, message", [
+    ("goto(1)", "wrong number of local variables: goto(1): expected 2 or 3 numbers"),
+    ("goto(1, 2, 3, 4)", "wrong number of local variables: goto(1, 2, 3, 4): "
+                         "expected 2 or 3 numbers"),
+    ('takeoff("up")', 'type mismatch: takeoff("up"): argument 1 is a string, '
+                      'expected a number'),
+    ("land(nil)", "wrong number of local variables: land(nil): expected 0 numbers"),
+    ("goto(1, 1.0 / 0.0)", "type mismatch: goto(1, inf): argument 2 is a non-finite number, "
+                           "expected a number"),
+    ("uav_moveto(nil, 2)", "type mismatch: uav_moveto(nil, 2): argument 1 is nil, "
+                           "expected a number"),
+])
+def test_contract_hooks_check_their_arguments_at_the_call(call, message):
+    hub = pybuzz.CommHub(comm_range=1.0)
+    hub.spawn([3], "function init() {}\nfunction step() {\n  " + call + "\n}")
+    hub.step(np.zeros((1, 3)))
+    (err,) = hub.errors
+    assert (err.robot_id, err.stage, err.error.message, err.error.line) == (3, "step", message, 3)
+    assert hub.outputs == {3: []}
 
 
 def test_hook_call_records_keep_order_types_and_snapshots():
@@ -222,7 +254,7 @@ function step() {
   goto(-7, nil)
 }
 """
-    hub = pybuzz.CommHub(comm_range=1.0, hooks=("goto", "set_led"))
+    hub = pybuzz.CommHub(comm_range=1.0, contract=False, hooks=("goto", "set_led"))
     hub.spawn([4], script)
     hub.step(np.zeros((1, 3)))
     calls = hub.outputs[4]
@@ -252,11 +284,12 @@ function step() { goto(1, 2) }
 
 
 def test_custom_hooks():
-    hub = pybuzz.CommHub(comm_range=1.0, hooks=("set_led",))
+    hub = pybuzz.CommHub(comm_range=1.0, contract=False, hooks=("set_led",))
     (vm,) = hub.spawn([1], "function init() {}\nfunction step() { set_led(255, 0, 0) }")
     hub.step(np.zeros((1, 3)))
     assert hub.outputs == {1: [("set_led", (255, 0, 0))]}
     assert "goto" not in vm.globals
+    assert "goto" in pybuzz.CommHub(comm_range=1.0).spawn([1], "function init() {}")[0].globals
 
 
 # ---------------------------------------------------------------- stats

@@ -27,7 +27,9 @@ cimport cython
 from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
 from libc.stdlib cimport calloc, malloc, realloc, free
 from libc.string cimport memcpy, memset, strlen
+from libc.math cimport isfinite, isnan
 from cpython.ref cimport Py_INCREF
+from cpython.exc cimport PyErr_CheckSignals
 from cpython.tuple cimport PyTuple_New, PyTuple_SET_ITEM
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
@@ -111,14 +113,18 @@ cdef object _snapshot(BuzzVM owner, bvm_value v, int depth):
     return owner._to_py(v)
 
 
-# the names the loop uses in every step: the pose table's, in registration
-# order (reference 5.8), then the step function's
-cdef const char *_NAMES[10]
+# the names the loop uses in every step: the sensor globals' (the robot I/O
+# contract, pybuzz.robot), in registration order, then the step function's
+cdef const char *_NAMES[14]
 _NAMES[:] = [b"pose", b"position", b"orientation", b"x", b"y", b"z",
-             b"yaw", b"pitch", b"roll", b"step"]
-DEF N_NAMES = 10
-DEF N_POSE_NAMES = 9
-DEF NAME_STEP = 9
+             b"yaw", b"pitch", b"roll", b"altitude", b"velocity", b"flying", b"armed",
+             b"step"]
+DEF N_NAMES = 14
+DEF N_POSE_NAMES = 13
+DEF NAME_STEP = 13
+
+# columns of the host state array given to run_step
+DEF STATE_COLS = 11             # x y z yaw pitch roll vx vy vz flying armed
 
 
 DEF REC_MAXARGS = 6
@@ -281,12 +287,20 @@ cdef class Recorder:
         self.cache = None
         return 0
 
-    def register(self, name):
-        """Register ``name`` in the VM as a recording native (VM must be loaded)."""
+    def register(self, name, canonical=None, unsigned int counts=0):
+        """Register ``name`` in the VM as a recording native (VM must be loaded).
+
+        Its calls are recorded as ``canonical`` (default ``name``).  With
+        ``counts`` (a bit mask: bit n set = n arguments accepted) a call must
+        pass an accepted number of arguments, all finite numbers, or the
+        script stops with an error at the call (the robot I/O contract's
+        hooks, :mod:`pybuzz.robot`).
+        """
         cdef _RecHook h = _RecHook.__new__(_RecHook)
         cdef int rc
         h.rec = self
         h.name = str(name)
+        h.mask = counts
         h.idx = len(self.hooks)
         cname = h.name.encode("utf-8")
         if self.vm.vm == NULL or bvm_module_of(self.vm.vm) == NULL:
@@ -294,7 +308,7 @@ cdef class Recorder:
         rc = bvm_register(self.vm.vm, cname, _rec_cb, <void *>h)
         if rc != BVM_OK:
             self.vm._raise_error()
-        self.hooks.append(h.name)
+        self.hooks.append(h.name if canonical is None else str(canonical))
         self.vm._hooks.append(h)     # lives as long as the VM's natives
 
     def detach(self):
@@ -334,12 +348,24 @@ cdef class _RecHook:
     cdef Recorder rec
     cdef str name
     cdef int idx
+    cdef unsigned int mask          # accepted argument counts (0: any arguments)
 
 
 cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
                  const bvm_value *argv, bvm_value *ret) noexcept:
     cdef _RecHook h = <_RecHook>ud
+    cdef int i
+    cdef bvm_type t
     ret[0] = bvm_nil()
+    if h.mask:
+        if argc >= 32 or not (h.mask >> argc) & 1:
+            return _bad_hook_call(h, vm, argc, argv, 0)
+        for i in range(argc):
+            t = bvm_typeof(argv[i])
+            if t == BVM_TINT:
+                continue
+            if t != BVM_TFLOAT or not isfinite(bvm_float_of(argv[i])):
+                return _bad_hook_call(h, vm, argc, argv, i + 1)
     if h.rec.detached:
         return BVM_OK
     try:
@@ -348,6 +374,48 @@ cdef int _rec_cb(bvm_vm *vm, void *ud, bvm_value self_, int argc,
     except BaseException as exc:
         text = (type(exc).__name__ + ": " + str(exc)).encode("utf-8", "replace").replace(b"\0", b"?")
         return bvm_raise(vm, BVM_ERR_HOST, "%s", <const char *>text)
+
+
+cdef int _bad_hook_call(_RecHook h, bvm_vm *vm, int argc, const bvm_value *argv,
+                        int bad) noexcept:
+    """Raise the error of a contract hook called with wrong arguments:
+    ``goto(1): expected 2 or 3 numbers`` (count) or ``goto(1, "a"):
+    argument 2 is a string, expected a number`` (``bad``: 1-based index)."""
+    cdef int i
+    cdef bytes msg
+    try:
+        shown = []
+        for i in range(min(argc, 8)):
+            shown.append(_arg_text(h.rec.vm, argv[i]))
+        if argc > 8:
+            shown.append("...")
+        call = f"{h.name}({', '.join(shown)})"
+        if bad == 0:
+            counts = [str(c) for c in range(32) if (h.mask >> c) & 1]
+            want = counts[0] if len(counts) == 1 else (
+                ", ".join(counts[:len(counts) - 1]) + " or " + counts[len(counts) - 1])
+            msg = _c_text(f"{call}: expected {want} number{'' if want == '1' else 's'}")
+            return bvm_raise(vm, BVM_ERR_LNUM, "%s", <const char *>msg)
+        t = bvm_typeof(argv[bad - 1])
+        what = ("a non-finite number" if t == BVM_TFLOAT else
+                "nil" if t == BVM_TNIL else "a " + bvm_type_name(t).decode("ascii"))
+        msg = _c_text(f"{call}: argument {bad} is {what}, expected a number")
+        return bvm_raise(vm, BVM_ERR_TYPE, "%s", <const char *>msg)
+    except BaseException:
+        return bvm_raise(vm, BVM_ERR_TYPE, "%s", b"wrong arguments to a hook")
+
+
+cdef object _arg_text(BuzzVM owner, bvm_value v):
+    cdef bvm_type t = bvm_typeof(v)
+    if t == BVM_TSTRING:
+        return repr(owner._to_py(v)).replace("'", '"')
+    if t == BVM_TINT or t == BVM_TFLOAT:
+        return str(owner._to_py(v))
+    return bvm_type_name(t).decode("ascii")
+
+
+cdef bytes _c_text(str text):
+    return text.encode("utf-8", "replace").replace(b"\0", b"?")
 
 
 # --------------------------------------------------------------- outbox
@@ -678,20 +746,14 @@ cdef class HubLoop:
         except Exception as exc:
             self.errors.append((k, stage, exc))
             return 0
+        except BaseException:
+            # Ctrl-C: not the robot's fault; it stays active, the step stops
+            self.active[k] = 1
+            raise
         # rc != OK but no pending error in the VM: report it anyway
         self.errors.append((k, stage, RuntimeError(f"VM call failed with code {rc}")))
         return 0
 
-    cdef inline int _enter(self, BuzzVM bv) noexcept:
-        if bv._depth == 0:
-            bv._pending_exc = None
-            bv._log_exc = None
-        bv._depth += 1
-        return 0
-
-    cdef inline bint _left_ok(self, BuzzVM bv, bvm_vm *vm, int rc) noexcept:
-        bv._depth -= 1
-        return rc == BVM_OK and bvm_get_state(vm) != BVM_STATE_ERROR and bv._log_exc is None
 
     def push(self, int k, int sender, const uint8_t[::1] msg):
         """Append a raw message to slot k's incoming queue (for tests/injection)."""
@@ -730,12 +792,15 @@ cdef class HubLoop:
 
     def run_step(self, const int64_t[::1] nb_ptr, const int32_t[::1] nb_idx,
                  const float[::1] dist, const float[::1] azim, const float[::1] elev,
-                 pose, Outbox inbox, inbox_rows, int64_t budget):
+                 pose, Outbox inbox, inbox_rows, int64_t budget, bint have_vel=False,
+                 bint have_status=False):
         """Run one step of every active robot; returns the step's :class:`Outbox`.
 
         ``nb_ptr``/``nb_idx``: CSR over slots, row k = the slots robot k sees
         (in the order they are added); ``dist``/``azim``/``elev`` per entry.
-        ``pose``: float64 (n, 6) array x y z yaw pitch roll, or None.
+        ``pose``: float64 (n, 11) array x y z yaw pitch roll vx vy vz flying
+        armed (the sensor globals; x NaN: position unknown, ``pose`` nil), or
+        None; ``have_vel``/``have_status``: columns 6-8 / 9-10 are given.
         ``inbox``: the Outbox delivered this step (or None) and
         ``inbox_rows[k]`` the row of slot k in it (-1: none).
         ``budget``: packet size in bytes (<= 0: unlimited).
@@ -755,8 +820,8 @@ cdef class HubLoop:
             raise ValueError("neighbour arrays of inconsistent lengths")
         if have_pose:
             pz = pose
-            if pz.shape[0] != n or pz.shape[1] != 6:
-                raise ValueError("pose must be an (n, 6) float64 array")
+            if pz.shape[0] != n or pz.shape[1] != STATE_COLS:
+                raise ValueError("pose must be an (n, 11) float64 array")
         if have_in:
             in_rows = inbox_rows
             if in_rows.shape[0] != n:
@@ -775,13 +840,14 @@ cdef class HubLoop:
             for e in range(nb_idx.shape[0]):
                 nb_ids[e] = self.ids[nb_idx[e]]
             return self._run_robots(nb_ptr, nb_ids, dist, azim, elev, pose, inbox, inbox_rows,
-                                    budget)
+                                    budget, have_vel, have_status)
         finally:
             free(nb_ids)
 
     cdef Outbox _run_robots(self, const int64_t[::1] nb_ptr, const uint16_t *nb_ids,
                             const float[::1] dist, const float[::1] azim, const float[::1] elev,
-                            pose, Outbox inbox, inbox_rows, int64_t budget):
+                            pose, Outbox inbox, inbox_rows, int64_t budget, bint have_vel,
+                            bint have_status):
         """The loop of :meth:`run_step` over the robots (arguments checked)."""
         cdef int n = self.n, k, rc
         cdef int64_t e0
@@ -808,6 +874,8 @@ cdef class HubLoop:
             in_rows = inbox_rows
         t_start = _now()
         for k in range(n):
+            if (k & 255) == 255:
+                PyErr_CheckSignals()    # Ctrl-C between robots of a large swarm
             out.ids[k] = self.ids[k]
             out.mptr[k + 1] = out.mptr[k]
             rec = <Recorder>self.recorders[k]
@@ -851,9 +919,9 @@ cdef class HubLoop:
             # 3. incoming messages (listeners run)
             rej0 = bvm_msg_rejected(vm)
             t0 = _now()
-            self._enter(bv)
+            bv._begin(True)          # the watchdog covers the whole robot step
             rc = bvm_process_in(vm)
-            if not self._left_ok(bv, vm, rc):
+            if not bv._end(rc):
                 vm_acc += _now() - t0
                 rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
                 self._fail(k, STAGE_PROCESS_IN, rc)
@@ -865,26 +933,27 @@ cdef class HubLoop:
             if have_pose:
                 rc = rec.pose_names(vm)      # registered either way: same string ids
                 if rc == BVM_OK and rec.publish_pose:
-                    rc = _put_pose(vm, rec.names, pz[k, 0], pz[k, 1], pz[k, 2],
-                                   pz[k, 3], pz[k, 4], pz[k, 5])
+                    rc = _put_pose(vm, rec.names, &pz[k, 0], have_vel)
+                if rc == BVM_OK and have_status:
+                    rc = _put_status(vm, rec.names, &pz[k, 0])
                 if rc != BVM_OK:
                     self._fail(k, STAGE_POSE, rc)
                     continue
             bvm_prefetch_part(nxt, 2, 4)
             # 5. step()
             t0 = _now()
-            self._enter(bv)
+            bv._begin(False)
             rc = rec.step_name(vm)
             if rc == BVM_OK:
                 rc = _call_step(vm, rec.names[NAME_STEP], &rec.step_hint)
-            if not self._left_ok(bv, vm, rc):
+            if not bv._end(rc):
                 vm_acc += _now() - t0
                 self._fail(k, STAGE_STEP, rc)
                 continue
             # 6. outgoing processing (swarm-list timer)
-            self._enter(bv)
+            bv._begin(False)
             rc = bvm_process_out(vm)
-            if not self._left_ok(bv, vm, rc):
+            if not bv._end(rc):
                 vm_acc += _now() - t0
                 self._fail(k, STAGE_PROCESS_OUT, rc)
                 continue
@@ -917,37 +986,57 @@ cdef class HubLoop:
         return out
 
 
-cdef int _put_pose(bvm_vm *vm, const bvm_value *nm, double x, double y, double z,
-                   double yaw, double pitch, double roll) noexcept:
-    """pose = {.position = {.x, .y, .z}, .orientation = {.yaw, .pitch, .roll}} (7.4).
-
-    ``nm``: the pinned names (:meth:`Recorder.pose_names`).
+cdef int _put_pose(bvm_vm *vm, const bvm_value *nm, const double *st, bint have_vel) noexcept:
+    """The ``pose`` global from one row of the host state (``st``: x y z yaw
+    pitch roll vx vy vz): ``{.position = {.x, .y, .z, .altitude}, .orientation
+    = {.yaw, .pitch, .roll}[, .velocity = {.x, .y, .z}]}``, or nil when the
+    position is unknown (x is NaN).  ``nm``: the pinned names
+    (:meth:`Recorder.pose_names`).
     """
-    cdef bvm_value tp, tpos, tori
-    cdef int rc
-    tp = bvm_table_new_sized(vm, 2)
-    tpos = bvm_table_new_sized(vm, 3)
+    cdef bvm_value tp, tpos, tori, tvel
+    cdef int rc, i
+    if isnan(st[0]):
+        return bvm_table_put(vm, bvm_globals_table(vm), nm[0], bvm_nil())
+    tp = bvm_table_new_sized(vm, 3 if have_vel else 2)
+    tpos = bvm_table_new_sized(vm, 4)
     tori = bvm_table_new_sized(vm, 3)
     if bvm_typeof(tp) != BVM_TTABLE or bvm_typeof(tpos) != BVM_TTABLE or \
             bvm_typeof(tori) != BVM_TTABLE:
         return BVM_ERR_MEMORY
-    rc = bvm_table_put(vm, tpos, nm[3], bvm_float(<float>x))
+    rc = BVM_OK
+    for i in range(3):                  # position.x y z, orientation.yaw pitch roll
+        if rc == BVM_OK:
+            rc = bvm_table_put(vm, tpos, nm[3 + i], bvm_float(<float>st[i]))
     if rc == BVM_OK:
-        rc = bvm_table_put(vm, tpos, nm[4], bvm_float(<float>y))
-    if rc == BVM_OK:
-        rc = bvm_table_put(vm, tpos, nm[5], bvm_float(<float>z))
-    if rc == BVM_OK:
-        rc = bvm_table_put(vm, tori, nm[6], bvm_float(<float>yaw))
-    if rc == BVM_OK:
-        rc = bvm_table_put(vm, tori, nm[7], bvm_float(<float>pitch))
-    if rc == BVM_OK:
-        rc = bvm_table_put(vm, tori, nm[8], bvm_float(<float>roll))
+        rc = bvm_table_put(vm, tpos, nm[9], bvm_float(<float>st[2]))      # altitude
+    for i in range(3):
+        if rc == BVM_OK:
+            rc = bvm_table_put(vm, tori, nm[6 + i], bvm_float(<float>st[3 + i]))
     if rc == BVM_OK:
         rc = bvm_table_put(vm, tp, nm[1], tpos)
     if rc == BVM_OK:
         rc = bvm_table_put(vm, tp, nm[2], tori)
+    if rc == BVM_OK and have_vel:
+        tvel = bvm_table_new_sized(vm, 3)
+        if bvm_typeof(tvel) != BVM_TTABLE:
+            return BVM_ERR_MEMORY
+        for i in range(3):
+            if rc == BVM_OK:
+                rc = bvm_table_put(vm, tvel, nm[3 + i], bvm_float(<float>st[6 + i]))
+        if rc == BVM_OK:
+            rc = bvm_table_put(vm, tp, nm[10], tvel)
     if rc == BVM_OK:
         rc = bvm_table_put(vm, bvm_globals_table(vm), nm[0], tp)
+    return rc
+
+
+cdef int _put_status(bvm_vm *vm, const bvm_value *nm, const double *st) noexcept:
+    """The ``flying`` and ``armed`` globals (1 / 0) from columns 9 and 10 of
+    one row of the host state."""
+    cdef int rc = bvm_table_put(vm, bvm_globals_table(vm), nm[11],
+                                bvm_int(1 if st[9] != 0.0 else 0))
+    if rc == BVM_OK:
+        rc = bvm_table_put(vm, bvm_globals_table(vm), nm[12], bvm_int(1 if st[10] != 0.0 else 0))
     return rc
 
 

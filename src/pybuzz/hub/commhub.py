@@ -33,6 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import BuzzError
+from ..loader import load_module
+from ..robot import HOOK_NAMES, Command, commands, hook_spec
 from . import _hubloop
 from .channel import ChannelModel
 from .geometry import UNITS, NeighborGraph, neighbor_graph
@@ -42,9 +44,11 @@ __all__ = ["CommHub", "RobotError"]
 
 logger = logging.getLogger("pybuzz.hub")
 
-#: Hooks registered in every robot by default: their calls are recorded and
-#: readable as :attr:`CommHub.outputs` (the CLI's kinematic body uses them).
-DEFAULT_HOOKS: tuple[str, ...] = ("goto", "velocity")
+
+#: default supervision of a robot step: instructions (a flocking step takes
+#: a few thousand) and wall time
+DEFAULT_BUDGET = 10_000_000
+DEFAULT_WATCHDOG = 0.5
 
 #: oversized-message warnings logged per step (the rest are counted)
 _MAX_WARNINGS = 10
@@ -88,24 +92,38 @@ class CommHub:
         (default) or ``"cm"`` (scripts written for the simulator host, whose
         range-and-bearing sensor reports centimetres) or ``"mm"``.  Positions
         given to :meth:`step` and the ``pose`` global are always metres.
+    contract:
+        Register the hooks of the robot I/O contract (:mod:`pybuzz.robot`,
+        ``docs/hooks.md``: ``takeoff``, ``land``, ``goto``, ``goto_abs``,
+        ``set_velocity``/``velocity``...) in every robot; their calls are
+        checked (argument count and numbers) and recorded, readable as
+        :attr:`outputs` and :meth:`commands`.
     hooks:
-        Names of the host functions registered in every robot whose calls
-        are recorded (:attr:`outputs`); a name the script already defines
-        is left alone.
+        Names of more host functions registered in every robot whose calls
+        are recorded as they are (any arguments); a name the script or the
+        contract already defines is left alone.
     pose:
-        Publish the global ``pose = {.position = {.x, .y, .z}, .orientation
-        = {.yaw, .pitch, .roll}}`` before each ``step()`` (reference 7.4).
-        The tables are only built for scripts that name ``pose`` somewhere
-        (no other code can read them); the names are registered in every
-        VM all the same, so string identifiers do not depend on it.
+        Publish the global ``pose`` (the contract's sensor schema) before
+        each ``step()``.  The tables are only built for scripts that name
+        ``pose`` somewhere (no other code can read them); the names are
+        registered in every VM all the same, so string identifiers do not
+        depend on it.
+    budget, watchdog:
+        Supervision of every robot step: at most ``budget`` VM instructions
+        and ``watchdog`` seconds of wall time (``None``: no limit) for
+        one robot's step (listeners, ``step()``, outgoing processing), and
+        for ``init()``.  A robot that overruns fails (:attr:`errors`); the
+        others go on.  VMs added with their own limits keep them.
     log:
         ``log(robot_id, line)`` for the robots made by :meth:`spawn`;
         default: ``"[R<id>] line"`` on standard output.
     """
 
     def __init__(self, comm_range: float = 1.5, channel: Optional[ChannelModel] = None, *,
-                 unit: str = "m", hooks: Iterable[str] = DEFAULT_HOOKS, pose: bool = True,
-                 log: Optional[Callable[[int, str], None]] = None) -> None:
+                 unit: str = "m", contract: bool = True, hooks: Iterable[str] = (),
+                 pose: bool = True, log: Optional[Callable[[int, str], None]] = None,
+                 budget: Optional[int] = DEFAULT_BUDGET,
+                 watchdog: Optional[float] = DEFAULT_WATCHDOG) -> None:
         if comm_range < 0:
             raise ValueError("comm_range must be >= 0")
         if unit not in UNITS:
@@ -113,8 +131,15 @@ class CommHub:
         self.comm_range = float(comm_range)
         self.channel = channel if channel is not None else ChannelModel()
         self.unit = unit
+        if budget is not None and budget < 1:
+            raise ValueError("budget must be >= 1 instruction or None")
+        if watchdog is not None and not watchdog > 0:
+            raise ValueError("watchdog must be > 0 seconds or None")
+        self.contract = bool(contract)
         self.hooks = tuple(hooks)
         self.pose = bool(pose)
+        self.budget = budget
+        self.watchdog = watchdog
         self.log = log
         self._robots: list[_Robot] = []
         self._by_id: dict[int, _Robot] = {}
@@ -123,7 +148,6 @@ class CommHub:
         self._in_flight: deque[Any] = deque()
         self._injected: list[tuple[int, int, bytes]] = []
         self._module_cache: dict[Any, Any] = {}
-        self._pose_by_code: dict[bytes, bool] = {}
         #: every robot failure, in order
         self.errors: list[RobotError] = []
         #: messages removed for never fitting the budget: (step, robot id, bytes, kind)
@@ -186,13 +210,21 @@ class CommHub:
         if rid in self._by_id:
             raise ValueError(f"robot id {rid} is already in the hub")
         rec = _hubloop.Recorder(vm)
-        rec.publish_pose = self._names_pose(vm.bytecode)
+        rec.publish_pose = self.pose and "pose" in vm.module.names
         robot = _Robot(vm, rid, rec)
         self._robots.append(robot)
         self._by_id[rid] = robot
         self._dirty = True
+        if vm.budget is None and self.budget is not None:
+            vm.budget = self.budget
+        if vm.watchdog is None and self.watchdog is not None:
+            vm.watchdog = self.watchdog
         try:
             glob = vm.globals
+            if self.contract:
+                for called, canonical, counts in HOOK_NAMES:
+                    if glob.get(called) is None:
+                        rec.register(called, canonical, counts)
             for name in self.hooks:
                 if glob.get(name) is None:
                     rec.register(name)
@@ -277,9 +309,19 @@ class CommHub:
         """The hook calls of the last step: ``{robot id: [(name, args), ...]}``."""
         return {r.id: list(r.recorder.calls) for r in self._robots}
 
+    def commands(self, robot_id: int) -> list[Command]:
+        """The contract's :class:`~pybuzz.robot.Command` records of robot
+        ``robot_id``'s hook calls in the last step, in call order."""
+        return commands(self._by_id[robot_id].recorder.calls)
+
     def last_call(self, name: str, nargs: int) -> NDArray[np.float64]:
         """(N, nargs) array of the numeric arguments of each robot's last
-        ``name(...)`` call in the last step (NaN: not called / not a number)."""
+        ``name(...)`` call in the last step (NaN: not called / not a number).
+        A contract hook's alias names the hook (``velocity``: ``set_velocity``)."""
+        try:
+            name = hook_spec(name).name
+        except KeyError:
+            pass
         out = np.full((len(self._robots), nargs), np.nan)
         for k, r in enumerate(self._robots):
             r.recorder.last_numeric(name, out[k])
@@ -294,12 +336,19 @@ class CommHub:
         return out.messages(int(rows[0])) if rows.shape[0] else []
 
     # --------------------------------------------------------------- step
-    def step(self, positions: ArrayLike, headings: Optional[ArrayLike] = None) -> HubStats:
+    def step(self, positions: ArrayLike, headings: Optional[ArrayLike] = None, *,
+             velocities: Optional[ArrayLike] = None,
+             status: Optional[ArrayLike] = None) -> HubStats:
         """Run one control step of every robot.
 
         ``positions``: (N, 3) (or (N, 2)) metres, one row per robot in
-        :attr:`ids` order; ``headings``: (N,) yaw or (N, 3) yaw, pitch, roll
-        in radians (None: 0).  Returns this step's :class:`HubStats` (also
+        :attr:`ids` order; a row with a NaN is a robot whose position is
+        unknown (it has no neighbours, nobody hears it, its ``pose`` is nil).
+        ``headings``: (N,) yaw or (N, 3) yaw, pitch, roll in radians (None:
+        0).  ``velocities``: (N, 3) m/s, published as ``pose.velocity``
+        (None: no ``velocity`` field).  ``status``: (N, 2) flying, armed
+        (true/false), published as the globals ``flying`` and ``armed``
+        (None: not published).  Returns this step's :class:`HubStats` (also
         :attr:`stats`).
         """
         t_start = time.perf_counter()
@@ -309,17 +358,29 @@ class CommHub:
             pos = np.column_stack([pos, np.zeros(pos.shape[0])])
         if pos.shape != (n, 3):
             raise ValueError(f"positions must have shape ({n}, 3), got {np.shape(positions)}")
-        if not np.isfinite(pos).all():
-            raise ValueError("positions must be finite")
-        # x y z yaw pitch roll of every robot (the pose global's values)
-        frame = np.zeros((n, 6))
+        if np.isinf(pos).any():
+            raise ValueError("positions must be finite (NaN: unknown position)")
+        # the sensor globals' values of every robot (pybuzz.robot):
+        # x y z yaw pitch roll vx vy vz flying armed
+        frame = np.zeros((n, 11))
         frame[:, :3] = pos
+        frame[np.isnan(pos).any(axis=1), 0] = np.nan
+        if velocities is not None:
+            vel = np.asarray(velocities, dtype=np.float64)
+            if vel.shape != (n, 3):
+                raise ValueError(f"velocities must have shape ({n}, 3), got {vel.shape}")
+            frame[:, 6:9] = np.nan_to_num(vel)
+        if status is not None:
+            st = np.asarray(status, dtype=np.float64)
+            if st.shape != (n, 2):
+                raise ValueError(f"status must have shape ({n}, 2), got {st.shape}")
+            frame[:, 9:11] = st
         if headings is not None:
             h = np.asarray(headings, dtype=np.float64)
             if h.shape == (n,):
                 frame[:, 3] = h
             elif h.shape == (n, 3):
-                frame[:, 3:] = h
+                frame[:, 3:6] = h
             else:
                 raise ValueError(f"headings must have shape ({n},) or ({n}, 3), got {h.shape}")
         self.step_count += 1
@@ -345,7 +406,7 @@ class CommHub:
         dist32 = np.ascontiguousarray(dist, dtype=np.float32)
         az32 = np.ascontiguousarray(az, dtype=np.float32)
         el32 = np.ascontiguousarray(el, dtype=np.float32)
-        pose = frame if self.pose else None
+        pose = frame
 
         self._loop.begin_step()
         # messages due now
@@ -374,7 +435,8 @@ class CommHub:
 
         budget = self.channel.budget or 0
         out = self._loop.run_step(graph.ptr, graph.indices, dist32, az32, el32, pose,
-                                  inbox, inbox_rows, budget)
+                                  inbox, inbox_rows, budget, velocities is not None,
+                                  status is not None)
         for k, stage, exc in self._loop.errors:
             self._record_error(self._robots[k], stage, exc)
         for i, (k, size, kind) in enumerate(self._loop.oversized):
@@ -434,21 +496,9 @@ class CommHub:
         prefix = f"[R{rid}] "
         return lambda line: sys.stdout.write(prefix + line + "\n")
 
-    def _names_pose(self, bytecode: bytes) -> bool:
-        """Does the module's string table hold ``pose`` (can its code read the global)?"""
-        known = self._pose_by_code.get(bytecode)
-        if known is None:
-            from ..compiler.bytecode import Module
-
-            known = b"pose" in Module.from_bytes(bytecode).strings
-            self._pose_by_code[bytecode] = known
-        return known
-
     def _module_for(self, script: Any, include_path: Any) -> Any:
-        from .._bvm import BuzzModule, BuzzVM
-
-        if isinstance(script, BuzzModule):
-            return script
+        """The shared module of ``script`` (:func:`pybuzz.load_module`), cached
+        for scripts given again the same way."""
         try:
             key = (script, tuple(include_path) if include_path else None)
             hash(key)
@@ -456,12 +506,7 @@ class CommHub:
             key = None
         if key is not None and key in self._module_cache:
             return self._module_cache[key]
-        probe = BuzzVM(robot_id=0, include_path=include_path)
-        try:
-            data, _ = probe._resolve(script)
-        finally:
-            probe.close()
-        module = BuzzModule(data)
+        module = load_module(script, include_path=include_path)
         if key is not None:
             self._module_cache[key] = module
         return module

@@ -109,16 +109,22 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
     in radians; ``ids``: (N,) robot ids used to order each row (default: the
     row numbers; equal ids keep row order).  A robot never sees itself;
     coincident robots see each other at distance 0, azimuth 0, elevation 0.
-    The values are those of :func:`relative_bearing` of ``positions[j] -
-    positions[i]`` with observer ``i``'s heading.
+    A row with a NaN coordinate is a robot whose position is unknown:
+    it sees nobody and nobody sees it.  The values are those of
+    :func:`relative_bearing` of ``positions[j] - positions[i]`` with observer
+    ``i``'s heading.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape (N, 3) or (N, 2), got {pos.shape}")
     if pos.shape[1] == 2:
         pos = np.column_stack([pos, np.zeros(pos.shape[0])])
-    if not np.isfinite(pos).all():
-        raise ValueError("positions must be finite")
+    if np.isinf(pos).any():
+        raise ValueError("positions must be finite (NaN marks an unknown position)")
+    known = ~np.isnan(pos).any(axis=1)
+    everyone = bool(known.all())
+    if not everyone:
+        pos = np.where(known[:, None], pos, 0.0)
     n = pos.shape[0]
     if comm_range < 0:
         raise ValueError("comm_range must be >= 0")
@@ -135,14 +141,18 @@ def neighbor_graph(positions: ArrayLike, comm_range: float, *,
     if key_ids.shape[0] != n:
         raise ValueError("ids must have one entry per robot")
     pos = np.ascontiguousarray(pos)
-    if n < 2:
+    rows = None if everyone else np.flatnonzero(known)
+    searched = pos if rows is None else pos[rows]
+    if searched.shape[0] < 2:
         pairs = np.empty((0, 2), dtype=np.int64)
     else:
         # a midpoint-split tree builds faster and finds the same pairs (each
         # candidate is tested exactly); rows are sorted by id afterwards
-        tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)
+        tree = cKDTree(searched, balanced_tree=False, compact_nodes=False)
         pairs = np.ascontiguousarray(
             tree.query_pairs(float(comm_range), output_type="ndarray"), dtype=np.int64)
+        if rows is not None:
+            pairs = np.ascontiguousarray(rows[pairs], dtype=np.int64)
     ptr, indices, x, y, z, horiz, dist = _geometry.neighbor_lists(pos, pairs, key_ids, cos_h, sin_h)
     az, el = _angles(x, y, z, horiz)
     return NeighborGraph(ptr, indices, dist, az, el)
