@@ -29,7 +29,8 @@ def test_uri_kinds() -> None:
 
 
 def test_fly_emulated_swarm(emu_index) -> None:
-    uris = [f"emu://{emu_index()}" for _ in range(3)]
+    idx = [emu_index() for _ in range(3)]
+    uris = [f"emu://{i}" for i in idx]
     args = parse(["fly", TRIANGLE, "--uris", *uris, "--duration", "4", "--rate", "20",
                   "--range", "2.0", "--start", "0,0,0", "--start", "1.2,0,0",
                   "--start", "0.3,0.9,0"])
@@ -39,8 +40,9 @@ def test_fly_emulated_swarm(emu_index) -> None:
     text = out.getvalue()
     lines = text.splitlines()
     assert lines[0] == "t=   0.00s  phase=takeoff"
-    assert lines[1].startswith("  R0 taking off (+0.00,+0.00,+0.00) mocap=tracking")
-    assert any(line.startswith("  R2 flying ") for line in lines)
+    # emu://N flies as robot N
+    assert lines[1].startswith(f"  R{idx[0]} taking off (+0.00,+0.00,+0.00) mocap=tracking")
+    assert any(line.startswith(f"  R{idx[2]} flying ") for line in lines)
     final = lines[-1]
     assert final.count("landed") == 3 and final.count("[landing requested]") == 3
 

@@ -45,8 +45,8 @@ class Recorder:
 def station(emu_index, script=TRIANGLE, starts=STARTS, **kw) -> GroundStation:
     rec = kw.pop("status", None) or Recorder()
     gs = GroundStation(script, comm_range=2.0, rate_hz=20, status=rec, **kw)
-    for s in starts:
-        gs.add_crazyflie(f"emu://{emu_index()}", start=s)
+    for k, s in enumerate(starts):
+        gs.add_crazyflie(f"emu://{emu_index()}", start=s, robot_id=k)
     return gs
 
 
@@ -238,8 +238,9 @@ def test_script_error_lands_that_vehicle(emu_index, caplog) -> None:
         gs.run(duration=3)
     v = gs.vehicles[0]
     assert v.status == "landed"
-    assert v.reason.startswith("script error: ")
-    assert v.reason.endswith("goto: expected 2 or 3 numbers, got 1")
+    assert v.reason == ("script error: <string>:4:14: wrong number of local variables: "
+                        "goto(1): expected 2 or 3 numbers")
+    assert not v.ok and isinstance(v.script_error, pybuzz.BuzzArgumentError)
     assert gs.clock.now() < 5.0          # the behaviour stopped early: nobody flying
 
 
@@ -296,7 +297,7 @@ function step() {
     heights = []
     gs.status_cb = lambda g: heights.append(v.emulator.position[2])
     gs.fly(8)
-    assert lines == [(0, "flying 1 armed 1")]
+    assert lines == [(v.robot_id, "flying 1 armed 1")]   # emu://N flies as robot N
     assert heights[75] == pytest.approx(0.75, abs=0.02)   # held at the asked height
     assert max(heights) < 0.9
     assert v.status == "landed" and v.reason == "script"

@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from pybuzz.robot import commands
 from pybuzz.hub.cli import Kinematics, add_parser, layout_positions, run
 
 from hub_helpers import SCRIPTS
@@ -47,16 +48,35 @@ def test_layouts():
 
 def test_kinematics_goto_and_velocity():
     k = Kinematics(np.zeros((2, 3)), dt=0.5, max_speed=1.0, scale=100.0)   # cm scripts
-    k.command(0, [("goto", (30.0, 40.0))])        # 0.5 m away: reached in one step
-    k.command(1, [("velocity", (0.0, 400.0))])    # 4 m/s: clipped to 1 m/s
+    k.command(0, commands([("goto", (30.0, 40.0))]))       # 0.5 m away: reached in one step
+    k.command(1, commands([("velocity", (0.0, 400.0))]))   # 4 m/s: clipped to 1 m/s
     k.advance()
     assert k.pos[0].tolist() == pytest.approx([0.3, 0.4, 0])
     assert k.pos[1].tolist() == pytest.approx([0, 0.5, 0])
-    k.command(0, [("goto", (300.0, 0.0))])
+    k.command(0, commands([("goto", (300.0, 0.0))]))
     k.advance()
     k.advance()
     assert k.pos[0].tolist() == pytest.approx([1.3, 0.4, 0])
     assert k.pos[1].tolist() == pytest.approx([0, 1.5, 0])
+    np.testing.assert_allclose(k.last_vel[1], [0, 1.0, 0])
+
+
+def test_kinematics_take_off_fly_and_land_as_a_vehicle():
+    k = Kinematics(np.zeros((1, 3)), dt=0.5, max_speed=1.0, scale=1.0)
+    assert k.status.tolist() == [[0, 0]]
+    k.command(0, commands([("takeoff", (0.5,))]))
+    assert k.status.tolist() == [[1, 1]]                    # flying and armed
+    k.advance()
+    assert k.pos[0].tolist() == pytest.approx([0, 0, 0.5])
+    k.command(0, commands([("goto_abs", (1.0, 0.0, 0.5))]))
+    k.advance()
+    assert k.pos[0].tolist() == pytest.approx([0.5, 0, 0.5])  # half-way at 1 m/s
+    k.command(0, commands([("land", ())]))                  # replaces the target
+    k.advance()
+    assert k.pos[0].tolist() == pytest.approx([0.5, 0, 0.0])
+    assert k.status.tolist() == [[0, 1]]                    # landed, still armed
+    k.command(0, commands([("disarm", ())]))
+    assert k.status.tolist() == [[0, 0]]
 
 
 def test_log_lines_are_prefixed_and_summary_printed(tmp_path):

@@ -4,16 +4,16 @@
 * :class:`MarkerTracker` -- identities of unlabeled mocap markers;
 * :class:`SafetyConfig` / :class:`SafetyFilter` -- geofence, speed clamp,
   separation, battery and link checks;
-* :mod:`.hooks` -- the Buzz hooks of docs/hooks.md.
+* the Buzz hooks of docs/hooks.md are the robot I/O contract of
+  :mod:`pybuzz.robot`, recorded by the hub.
 """
 from __future__ import annotations
 
 from .clock import Clock, VirtualClock, WallClock
-from .hooks import Command, HookRecorder, publish_state, register_hooks
 from .mocap import IdentityLost, MarkerTracker, SimulatedMocap
 from .safety import SafetyConfig, SafetyFilter
-from .station import GroundStation, GroundStationError, Vehicle
+from .station import FlightReport, GroundStation, GroundStationError, Vehicle, VehicleStatus
 
-__all__ = ["GroundStation", "GroundStationError", "Vehicle", "MarkerTracker", "IdentityLost",
-           "SimulatedMocap", "SafetyConfig", "SafetyFilter", "Command", "HookRecorder",
-           "publish_state", "register_hooks", "Clock", "VirtualClock", "WallClock"]
+__all__ = ["GroundStation", "GroundStationError", "Vehicle", "VehicleStatus", "FlightReport",
+           "MarkerTracker", "IdentityLost", "SimulatedMocap", "SafetyConfig", "SafetyFilter",
+           "Clock", "VirtualClock", "WallClock"]

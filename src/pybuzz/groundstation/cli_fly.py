@@ -146,7 +146,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                 if start is None and uri.startswith("emu://"):
                     start = [0.5 * k, 0.0, 0.0]
                 gs.add_crazyflie(uri, start=start)
-        gs.run(duration=args.duration)
+        report = gs.run(duration=args.duration)
     except KeyboardInterrupt:
         stream.write("pybuzz fly: interrupted, every vehicle landed\n")
         return 130
@@ -155,4 +155,8 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
         return 1
     printer.lines = 0
     stream.write(gs.status_line() + "\n")
+    if not report:
+        stream.write(f"pybuzz fly: {len(report.failed)} of {len(gs.vehicles)} vehicles "
+                     f"failed: {report}\n")
+        return 1
     return 0

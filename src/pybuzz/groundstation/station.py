@@ -17,25 +17,29 @@ One fixed-rate loop (``rate_hz``) does, every tick:
    swarm, the others carry on;
 3. **feed** -- each mocap-localised vehicle gets its position
    (``send_external_position``);
-4. **think** -- ``pose`` / ``flying`` / ``armed`` are published in every
-   VM, then one :meth:`pybuzz.CommHub.step` (neighbours, messages,
-   ``step()``);
-5. **act** -- the hook calls each VM made in that step become setpoints,
-   through the :class:`~pybuzz.groundstation.safety.SafetyFilter`, and are
-   sent (one streamed setpoint per vehicle per tick).
+4. **think** -- one :meth:`pybuzz.CommHub.step` (neighbours, messages, the
+   sensor globals ``pose`` / ``flying`` / ``armed``, ``step()``), each
+   robot's step supervised (instruction budget, wall-time watchdog);
+5. **act** -- the commands of the robot I/O contract (:mod:`pybuzz.robot`)
+   each VM gave in that step become setpoints, through the
+   :class:`~pybuzz.groundstation.safety.SafetyFilter`, and every flying
+   vehicle gets its streamed setpoint (one per vehicle per tick, also for a
+   vehicle whose script failed: it holds its position, then lands).
 
 Only two things cross to a vehicle: its position (external position feed)
 and the setpoints derived from its VM's hook calls (plus the take-off and
 landing the station itself commands).
 
-Hook semantics used here (docs/hooks.md): ``goto(dx, dy[, dz])`` is a
-*target* offset from the current position, flown as a streamed position
-setpoint (ARGoS scripts call it every step; re-planning an on-board
-``go_to`` 20 times a second would restart each plan from rest); its
-vertical offset is taken from the held altitude, so 2-D scripts keep their
-height.  ``goto_abs`` / ``navigation`` are absolute targets,
-``set_velocity`` / ``hover`` velocity setpoints, ``takeoff`` / ``land`` /
-``arm`` / ``disarm`` on-board commands.
+Hook semantics (docs/hooks.md, the same as under ``pybuzz swarm``):
+``goto(dx, dy[, dz])`` is a *target* offset from the current position in
+the robot's frame, flown as a streamed position setpoint (ARGoS scripts call
+it every step; re-planning an on-board ``go_to`` 20 times a second would
+restart each plan from rest); its vertical offset is taken from the held
+altitude, so 2-D scripts keep their height.  ``goto_abs`` / ``navigation``
+are absolute targets (world frame), streamed the same way;
+``set_velocity`` / ``velocity`` (robot frame; with two arguments the
+altitude is held) and ``hover`` velocity setpoints; ``takeoff`` / ``land``
+/ ``arm`` / ``disarm`` on-board commands.
 
 Time: with only emulators created by the station the loop runs on a
 :class:`~pybuzz.groundstation.clock.VirtualClock` (the emulators are
@@ -45,6 +49,7 @@ vehicle before it propagates.
 """
 from __future__ import annotations
 
+import enum
 import logging
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -52,34 +57,66 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Sequence, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import BuzzError
 from ..links.base import Link, LinkError
+from ..loader import load_module
+from ..robot import Command
 from .clock import Clock, VirtualClock, WallClock
-from .hooks import Command, HookRecorder, publish_state, register_hooks
 from .mocap import COASTING, LOST, TRACKING, IdentityLost, MarkerTracker, SimulatedMocap
 from .safety import SafetyConfig, SafetyFilter
 
-__all__ = ["GroundStation", "Vehicle", "GroundStationError"]
+__all__ = ["GroundStation", "Vehicle", "VehicleStatus", "FlightReport", "GroundStationError"]
 
 logger = logging.getLogger(__name__)
 
-# vehicle statuses
-IDLE = "idle"
-CONNECTED = "connected"
-TAKING_OFF = "taking off"
-FLYING = "flying"
-LANDING = "landing"
-LANDED = "landed"
-LOST_LINK = "lost"
-FAILED = "failed"
-TIMEOUT = "timeout"
+class VehicleStatus(str, enum.Enum):
+    """Where a vehicle is in its life cycle (the station's state machine).
+
+    ``idle`` -> ``connected`` -> ``taking off`` -> ``flying`` -> ``landing``
+    -> ``landed``; ``lost`` (link dead: left to its own failsafe),
+    ``failed`` (never flew: no position, script error at start-up) and
+    ``timeout`` (did not answer at connect) end it early.  The values are
+    plain strings, so ``v.status == "flying"`` works.
+    """
+
+    IDLE = "idle"
+    CONNECTED = "connected"
+    TAKING_OFF = "taking off"
+    FLYING = "flying"
+    LANDING = "landing"
+    LANDED = "landed"
+    LOST_LINK = "lost"
+    FAILED = "failed"
+    TIMEOUT = "timeout"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+IDLE = VehicleStatus.IDLE
+CONNECTED = VehicleStatus.CONNECTED
+TAKING_OFF = VehicleStatus.TAKING_OFF
+FLYING = VehicleStatus.FLYING
+LANDING = VehicleStatus.LANDING
+LANDED = VehicleStatus.LANDED
+LOST_LINK = VehicleStatus.LOST_LINK
+FAILED = VehicleStatus.FAILED
+TIMEOUT = VehicleStatus.TIMEOUT
 
 _AIRBORNE = (TAKING_OFF, FLYING, LANDING)
+
+#: default instruction budget of one robot's call into its VM (a formation
+#: step takes a few thousand instructions)
+DEFAULT_BUDGET = 5_000_000
+#: the longest a whole tick may spend in the VMs (s): each robot's watchdog
+#: is this shared among the vehicles, so the setpoint stream keeps its pace
+#: whatever one script does
+VM_TIME_PER_TICK = 0.1
 
 
 class GroundStationError(BuzzError):
@@ -106,8 +143,11 @@ class Vehicle:
     identity: str = "n/a"                      # mocap track status, or "n/a"
     mocap_index: Optional[int] = None
     vm: Any = None
-    recorder: HookRecorder = field(default_factory=HookRecorder)
     in_hub: bool = False
+    flew: bool = False                         # reached "flying" at least once
+    script_error: Optional[BaseException] = None  # why its VM stopped
+    hold_until: Optional[float] = None         # loop time its script-error hold ends
+    history: List[Command] = field(default_factory=list)  # commands applied (bounded)
     mode: Optional[str] = None                 # None, "position" or "velocity"
     setpoint: Optional[NDArray[np.float64]] = None   # last position setpoint sent
     target: Optional[NDArray[np.float64]] = None     # position goal asked by the VM
@@ -136,7 +176,35 @@ class Vehicle:
         extra = f" mocap={self.identity}" if self.source == "mocap" else ""
         why = f" [{self.reason}]" if self.reason and self.status in (
             LANDING, LANDED, LOST_LINK, FAILED, TIMEOUT) else ""
-        return f"R{self.robot_id} {self.status:<10} {pos}{extra}{why}"
+        return f"R{self.robot_id} {self.status.value:<10} {pos}{extra}{why}"
+
+    @property
+    def ok(self) -> bool:
+        """True when the vehicle flew its behaviour and landed on request,
+        with no failure of its link, its position or its script."""
+        return (self.flew and self.status == LANDED and self.script_error is None
+                and self.reason in ("", "landing requested", "script"))
+
+
+@dataclass(frozen=True)
+class FlightReport:
+    """What :meth:`GroundStation.run` returns: one outcome per vehicle.
+
+    ``outcomes``: ``{robot id: (status, reason)}`` at the end;
+    ``failed``: ids of the vehicles that did not fly their behaviour to a
+    requested landing (script error, lost link or marker, timeout...).
+    ``bool(report)`` is true when every vehicle succeeded.
+    """
+
+    outcomes: Dict[int, Tuple[str, str]]
+    failed: Tuple[int, ...]
+
+    def __bool__(self) -> bool:
+        return not self.failed
+
+    def __str__(self) -> str:
+        return "; ".join(f"R{rid} {st}" + (f" ({why})" if why else "")
+                         for rid, (st, why) in self.outcomes.items())
 
 
 OnIdentityLost = Union[str, Callable[[Vehicle], None]]
@@ -148,8 +216,9 @@ class GroundStation:
     Parameters
     ----------
     script:
-        A ``.bzz`` / ``.bo`` path, Buzz source text or bytecode bytes;
-        compiled once, at construction (a compile error raises here).
+        Anything :func:`pybuzz.load_module` takes (a ``.bzz`` / ``.bo`` path,
+        Buzz source text, bytecode, a :class:`pybuzz.BuzzModule`); compiled
+        once, at construction (a compile error or a missing file raises here).
     comm_range:
         Emulated communication range (m) of the hub.
     rate_hz:
@@ -187,7 +256,25 @@ class GroundStation:
         ``log(robot_id, line)`` for the scripts' ``log()``; default: the
         ``pybuzz.groundstation`` logger.
     vm_kwargs:
-        More arguments for every :class:`pybuzz.BuzzVM` (``budget`` ...).
+        More arguments for every :class:`pybuzz.BuzzVM` (``memory_limit``,
+        ``max_depth`` ...).
+    globals:
+        Globals set in every VM before its ``init()`` (script parameters).
+    budget, watchdog:
+        Supervision of every robot's step: at most ``budget`` instructions
+        per call into its VM, and ``watchdog`` seconds of wall time (default:
+        0.1 s shared among the vehicles, at most 50 ms each), so the
+        setpoint stream keeps its pace whatever one script does.  ``None``
+        turns a limit off.
+    on_script_error:
+        What a vehicle whose script fails (error, runaway loop or recursion,
+        memory cap, watchdog) does: ``"land"`` (hold its position for
+        ``error_hold`` seconds, then land; the default) or ``"hold"`` (hold
+        its position until the others land).  It leaves the swarm at once;
+        the error is logged once with its script position.
+    altitude_gain:
+        Vertical speed per metre of altitude error (1/s) that holds the
+        altitude of a two-argument ``set_velocity`` / ``velocity``.
     """
 
     def __init__(self, script: Union[str, bytes, os.PathLike], *, comm_range: float = 2.0,
@@ -200,7 +287,11 @@ class GroundStation:
                  channel: Any = None, include_path: Optional[Sequence[str]] = None,
                  status: Optional[Callable[["GroundStation"], None]] = None,
                  log: Optional[Callable[[int, str], None]] = None,
-                 vm_kwargs: Optional[Dict[str, Any]] = None) -> None:
+                 vm_kwargs: Optional[Dict[str, Any]] = None,
+                 globals: Optional[Dict[str, Any]] = None,
+                 budget: Optional[int] = DEFAULT_BUDGET, watchdog: Optional[float] = None,
+                 on_script_error: str = "land", error_hold: float = 1.0,
+                 altitude_gain: float = 1.0) -> None:
         if not rate_hz > 0:
             raise ValueError("rate_hz must be > 0")
         if rate_hz < 5.0:
@@ -212,8 +303,23 @@ class GroundStation:
             raise ValueError("on_identity_lost must be 'land', 'raise' or a callable")
         if isinstance(clock, str) and clock not in ("auto", "wall", "virtual"):
             raise ValueError("clock must be 'auto', 'wall', 'virtual' or a Clock")
+        if on_script_error not in ("land", "hold"):
+            raise ValueError("on_script_error must be 'land' or 'hold'")
+        if budget is not None and budget < 1:
+            raise ValueError("budget must be >= 1 instruction or None")
+        if watchdog is not None and not watchdog > 0:
+            raise ValueError("watchdog must be > 0 seconds or None")
+        if not error_hold >= 0:
+            raise ValueError("error_hold must be >= 0 seconds")
         self.include_path = list(include_path) if include_path else None
-        self.bytecode = self._compile(script)
+        self.module = load_module(script, include_path=self.include_path)
+        self.bytecode: bytes = self.module.bytecode
+        self.globals = dict(globals or {})
+        self.budget = budget
+        self.watchdog = watchdog
+        self.on_script_error = on_script_error
+        self.error_hold = float(error_hold)
+        self.altitude_gain = float(altitude_gain)
         self.comm_range = float(comm_range)
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -244,26 +350,27 @@ class GroundStation:
         self._next_tick = 0.0
         self._pending_error: Optional[BaseException] = None
         self._hub_errors = 0
+        self._close_pairs: set = set()
         self._t0 = 0.0
 
     # ------------------------------------------------------------------ setup
-    def _compile(self, script: Union[str, bytes, os.PathLike]) -> bytes:
-        from ..compiler import compile_file, compile_source
+    def _next_id(self, robot_id: Optional[int], uri: str = "") -> int:
+        used = {v.robot_id for v in self.vehicles}
+        if any(v.uri == uri for v in self.vehicles) and uri:
+            raise ValueError(f"{uri} is already a vehicle of this station")
+        if robot_id is None:
+            from ..links.emulated.driver import URI_RE
 
-        if isinstance(script, (bytes, bytearray)):
-            return bytes(script)
-        s = os.fspath(script)
-        if "\n" not in s and os.path.exists(s):
-            if s.endswith(".bo"):
-                with open(s, "rb") as f:
-                    return f.read()
-            return compile_file(s, include_path=self.include_path)
-        return compile_source(s, include_path=self.include_path)
-
-    def _next_id(self, robot_id: Optional[int]) -> int:
-        rid = len(self.vehicles) if robot_id is None else int(robot_id)
-        if any(v.robot_id == rid for v in self.vehicles):
+            m = URI_RE.match(uri)
+            rid = int(m.group(1)) if m and int(m.group(1)) not in used else len(self.vehicles)
+            while rid in used:
+                rid += 1
+        else:
+            rid = int(robot_id)
+        if rid in used:
             raise ValueError(f"robot id {rid} is already used")
+        if not 0 <= rid <= 0xFFFF:
+            raise ValueError(f"robot id {rid} is not in 0..65535")
         return rid
 
     def _add(self, v: Vehicle) -> Vehicle:
@@ -288,7 +395,7 @@ class GroundStation:
         from ..links.crazyflie import CrazyflieLink
         from ..links.emulated.driver import URI_RE
 
-        rid = self._next_id(robot_id)
+        rid = self._next_id(robot_id, uri)
         st = None if start is None else np.asarray(start, dtype=float).reshape(3)
         emulator, owns = None, False
         m = URI_RE.match(uri)
@@ -328,7 +435,7 @@ class GroundStation:
         as ``VISION_POSITION_ESTIMATE``) when ``use_mocap``."""
         from ..links.mavlink import MavlinkLink
 
-        rid = self._next_id(robot_id)
+        rid = self._next_id(robot_id, uri)
         link_kwargs.setdefault("auto_stream", False)
         link = MavlinkLink(uri[len("mavlink+"):] if uri.startswith("mavlink+") else uri,
                            **link_kwargs)
@@ -346,7 +453,8 @@ class GroundStation:
         st = None if start is None else np.asarray(start, dtype=float).reshape(3)
         if source == "mocap" and st is None:
             raise ValueError("a mocap-localised vehicle needs its start position")
-        return self._add(Vehicle(self._next_id(robot_id), link.uri, "link", link, st, source))
+        return self._add(Vehicle(self._next_id(robot_id, link.uri), link.uri, "link", link, st,
+                                 source))
 
     def vehicle(self, robot_id: int) -> Vehicle:
         for v in self.vehicles:
@@ -381,12 +489,30 @@ class GroundStation:
             return
         if not self.vehicles:
             raise GroundStationError("no vehicle: add some with add_crazyflie / add_mavlink")
+        self._check_starts()
         try:
             self._connect()
         except BaseException:
             if self.phase != "closed":
                 self.close()
             raise
+
+    def _check_starts(self) -> None:
+        """Refuse vehicles whose start positions are closer than the minimum
+        separation (two vehicles at one spot: one marker, one collision)."""
+        dmin = self.safety.config.min_separation or 0.0
+        known = [v for v in self.vehicles if v.start is not None]
+        for a in range(len(known)):
+            for b in range(a + 1, len(known)):
+                va, vb = known[a], known[b]
+                assert va.start is not None and vb.start is not None
+                d = float(np.linalg.norm(va.start - vb.start))
+                if d < max(dmin, 1e-6):
+                    p = va.start
+                    raise GroundStationError(
+                        f"{va.name} and {vb.name} start {d:.2f} m apart, near "
+                        f"({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}): give each vehicle its own "
+                        f"start= (at least {dmin:.2f} m apart, the minimum separation)")
 
     def _connect(self) -> None:
         self.clock = self._pick_clock()
@@ -447,25 +573,29 @@ class GroundStation:
         from .._bvm import BuzzVM
         from ..hub import CommHub
 
-        self.hub = CommHub(self.comm_range, self.channel, hooks=(), pose=False)
+        n = sum(v.status == CONNECTED for v in self.vehicles)
+        watchdog = self.watchdog
+        if watchdog is None:
+            watchdog = min(0.05, VM_TIME_PER_TICK / max(n, 1))
+        self.hub = CommHub(self.comm_range, self.channel, budget=self.budget,
+                           watchdog=watchdog)
         for v in self.vehicles:
             if v.status != CONNECTED:
                 continue
             kw = dict(self.vm_kwargs)
             kw.setdefault("log", self._logger_for(v.robot_id))
-            if self.include_path:
-                kw.setdefault("include_path", self.include_path)
-            vm = BuzzVM(robot_id=v.robot_id, **kw)
+            vm = BuzzVM(robot_id=v.robot_id, budget=self.budget, watchdog=watchdog, **kw)
             v.vm = vm
             try:
-                vm.load(self.bytecode)
+                vm.load(self.module)
+                for name, value in self.globals.items():
+                    vm.globals[name] = value
             except BuzzError as exc:           # the top level failed on this robot
+                v.script_error = exc
                 self._set_status(v, FAILED, f"script error: {exc}")
                 logger.error("%s: %s", v.name, v.reason)
                 continue
-            register_hooks(vm, v.recorder)
-            self._publish(v, vm)
-            self.hub.add(vm)
+            self.hub.add(vm)                   # the contract's hooks, then init()
             v.in_hub = True
             self._check_hub_errors()
 
@@ -573,10 +703,15 @@ class GroundStation:
         flying = [v for v in self.vehicles if v.status == FLYING]
         if len(flying) > 1:
             pos = np.array([v.position for v in flying])
+            close = set()
             for i, j, d in self.safety.close_pairs(pos):
-                logger.warning("separation: %s and %s are %.3f m apart (< %.3f m)",
-                               flying[i].name, flying[j].name, d,
-                               self.safety.config.min_separation)
+                pair = (flying[i].robot_id, flying[j].robot_id)
+                close.add(pair)
+                if pair not in self._close_pairs:       # once per pair and approach
+                    logger.warning("separation: %s and %s are %.3f m apart (< %.3f m); "
+                                   "their setpoints are deflected", flying[i].name,
+                                   flying[j].name, d, self.safety.config.min_separation)
+            self._close_pairs = close
 
     # ------------------------------------------------------------------ actions
     def _set_status(self, v: Vehicle, status: str, reason: str = "") -> None:
@@ -672,28 +807,26 @@ class GroundStation:
             except LinkError as exc:
                 self._lose(v, f"position feed failed: {exc}")
 
-    def _publish(self, v: Vehicle, vm: Any) -> None:
-        p = v.position if np.all(np.isfinite(v.position)) else np.zeros(3)
-        armed = flying = v.status in (TAKING_OFF, FLYING, LANDING)
-        if v.link is not None and v.link.is_open:
-            try:
-                st = v.link.state
-                armed = armed or st.armed
-            except LinkError:
-                pass
-        publish_state(vm, p, v.yaw, v.velocity, flying=flying, armed=armed)
-
     def _think(self) -> None:
         hub = self.hub
         if hub is None or len(hub) == 0:
             return
         members = [self.vehicle(rid) for rid in hub.ids]
-        for v in members:
-            self._publish(v, v.vm)
-        pos = np.array([v.position if np.all(np.isfinite(v.position)) else np.zeros(3)
-                        for v in members])
+        # an unknown position stays unknown (NaN): nobody's neighbour, pose nil
+        pos = np.array([v.position for v in members], dtype=float).reshape(-1, 3)
         yaw = np.array([v.yaw for v in members])
-        hub.step(pos, yaw)
+        vel = np.array([v.velocity for v in members], dtype=float).reshape(-1, 3)
+        status = np.zeros((len(members), 2))
+        for k, v in enumerate(members):
+            flying = v.status in _AIRBORNE
+            armed = flying
+            if not armed and v.link is not None and v.link.is_open:
+                try:
+                    armed = bool(v.link.state.armed)
+                except LinkError:
+                    pass
+            status[k] = (flying, armed)
+        hub.step(pos, yaw, velocities=vel, status=status)
         self._check_hub_errors()
 
     def _check_hub_errors(self) -> None:
@@ -702,22 +835,46 @@ class GroundStation:
             err = hub.errors[self._hub_errors]
             self._hub_errors += 1
             v = self.vehicle(err.robot_id)
-            logger.error("%s: script error: %s", v.name, err)
-            if v.airborne and v.status != LANDING:
+            v.script_error = err.error
+            self._leave_hub(v)
+            if v.status == FLYING:
+                assert self.clock is not None
+                hold = (math.inf if self.on_script_error == "hold"
+                        else self.clock.now() + self.error_hold)
+                logger.error("%s: script error, isolated (%s): %s", v.name,
+                             "holding position" if hold == math.inf
+                             else f"holding {self.error_hold:g} s, then landing", err)
+                v.hold_until = hold
+                v.target = v.position.copy() if np.all(np.isfinite(v.position)) else v.setpoint
+                v.target_yaw = None
+                v.mode = "position"
+                v.reason = f"script error: {err.error}"
+            elif v.airborne and v.status != LANDING:
+                logger.error("%s: script error: %s", v.name, err)
                 self._land(v, f"script error: {err.error}")
-            elif v.status == CONNECTED:
+            elif v.status in (CONNECTED, IDLE):
+                logger.error("%s: script error: %s", v.name, err)
                 self._set_status(v, FAILED, f"script error: {err.error}")
-                self._leave_hub(v)
+
+    def _to_world(self, v: Vehicle, x: float, y: float) -> Tuple[float, float]:
+        """A robot-frame horizontal vector in world axes (rotated by the yaw)."""
+        c, s_ = math.cos(v.yaw), math.sin(v.yaw)
+        return c * x - s_ * y, s_ * x + c * y
 
     def _apply(self, v: Vehicle, cmds: List[Command]) -> None:
-        """Turn one step's hook calls into the vehicle's held goal."""
+        """Turn one step's commands (the robot I/O contract) into the vehicle's
+        held goal."""
         assert v.link is not None
         for c in cmds:
             a = c.args
             v.commands += 1
+            v.history.append(c)
+            if len(v.history) > 1000:
+                del v.history[:500]
             if c.name == "goto":
+                dx, dy = self._to_world(v, a[0], a[1])
                 dz = a[2] if len(a) > 2 else 0.0
-                v.target = np.array([v.position[0] + a[0], v.position[1] + a[1],
+                v.target = np.array([v.position[0] + dx, v.position[1] + dy,
                                      v.altitude + dz])
                 v.target_yaw = None
                 v.mode = "position"
@@ -726,7 +883,12 @@ class GroundStation:
                 v.target_yaw = a[3] if len(a) > 3 else None
                 v.mode = "position"
             elif c.name == "set_velocity":
-                v.velocity_cmd = np.array(a[:3])
+                vx, vy = self._to_world(v, a[0], a[1])
+                if len(a) > 2:
+                    vz = a[2]
+                else:                          # two arguments: hold the altitude
+                    vz = self.altitude_gain * (v.altitude - float(v.position[2]))
+                v.velocity_cmd = np.array([vx, vy, vz])
                 v.yaw_rate = a[3] if len(a) > 3 else 0.0
                 v.mode = "velocity"
             elif c.name == "hover":
@@ -755,34 +917,48 @@ class GroundStation:
                     self._command(v, "disarm", v.link.disarm)
 
     def _act(self) -> None:
-        flying = [v for v in self.vehicles if v.status in (FLYING, TAKING_OFF, LANDING,
-                                                           LANDED, CONNECTED)]
+        """Apply this step's commands, then stream one setpoint to every
+        flying vehicle -- also to those whose script failed (they hold)."""
+        assert self.clock is not None
+        now = self.clock.now()
         known = np.array([v.position for v in self.vehicles]).reshape(-1, 3)
-        for v in flying:
-            if not v.in_hub:
+        for k, v in enumerate(self.vehicles):
+            if v.link is None:
                 continue
-            cmds = v.recorder.take()
-            try:
-                self._apply(v, cmds)
-            except LinkError as exc:
-                self._lose(v, f"command failed: {exc}")
+            if v.in_hub and v.status in (FLYING, TAKING_OFF, LANDING, LANDED, CONNECTED):
+                try:
+                    self._apply(v, self.hub.commands(v.robot_id))
+                except LinkError as exc:
+                    self._lose(v, f"command failed: {exc}")
+                    continue
+            elif v.hold_until is not None and v.status == FLYING and now >= v.hold_until:
+                v.hold_until = None
+                self._land(v, v.reason or "script error")
                 continue
             if v.status != FLYING or v.mode is None:
                 continue
-            k = self.vehicles.index(v)
             try:
                 if v.mode == "position":
                     goal = v.target if v.target is not None else v.setpoint
+                    if goal is None:
+                        goal = v.position
                     # clear of the others' positions and of where they are told to go
                     goal = self.safety.separate(k, goal, known)
                     goal = self.safety.separate(k, goal, self._setpoints())
                     prev = v.setpoint if v.setpoint is not None else v.position
+                    if not np.all(np.isfinite(goal)):      # position unknown: hold
+                        goal = prev
+                    if not np.all(np.isfinite(prev)):
+                        continue
                     sp = self.safety.position_setpoint(prev, goal, self.dt)
                     v.setpoint = sp
                     v.link.set_position_setpoint(sp, v.target_yaw)
                 else:
                     others = np.delete(known, k, axis=0)
-                    vel = self.safety.velocity_setpoint(v.velocity_cmd, v.position, others)
+                    cmd = v.velocity_cmd
+                    if not np.all(np.isfinite(v.position)):  # position unknown: hover
+                        cmd = np.zeros(3)
+                    vel = self.safety.velocity_setpoint(np.nan_to_num(cmd), v.position, others)
                     v.setpoint = None
                     v.link.set_velocity_setpoint(vel, v.yaw_rate)
             except LinkError as exc:
@@ -806,6 +982,7 @@ class GroundStation:
             if (v.status == TAKING_OFF and np.isfinite(z) and abs(z - v.altitude) < 0.05
                     and abs(v.velocity[2]) < 0.1):
                 self._set_status(v, FLYING)
+                v.flew = True
                 v.setpoint = v.position.copy()
                 v.setpoint[2] = v.altitude
                 v.target = v.setpoint.copy()
@@ -898,12 +1075,16 @@ class GroundStation:
         while any(v.status == LANDING for v in self.vehicles):
             self.tick()
 
-    def run(self, duration: float = 30.0) -> None:
+    def run(self, duration: float = 30.0) -> FlightReport:
         """Connect, take off, fly the behaviour for ``duration`` s, land, close.
 
-        Ctrl-C (``KeyboardInterrupt``) or any error lands every vehicle
-        first, then propagates.
+        Returns a :class:`FlightReport` (one outcome per vehicle; false when
+        a vehicle failed).  Raises :class:`GroundStationError` when no
+        vehicle flew at all.  Ctrl-C (``KeyboardInterrupt``) or any error
+        lands every vehicle first, then propagates.
         """
+        if not duration >= 0:
+            raise ValueError("duration must be >= 0 seconds")
         try:
             self.connect()
             self.takeoff()
@@ -919,6 +1100,17 @@ class GroundStation:
             self.land_all()
         finally:
             self.close()
+        report = self.report()
+        if not any(v.flew for v in self.vehicles):
+            raise GroundStationError(f"no vehicle flew: {report}")
+        for rid in report.failed:
+            logger.error("%s: %s", self.vehicle(rid).name, self.vehicle(rid).status_text())
+        return report
+
+    def report(self) -> FlightReport:
+        """The outcome of every vehicle so far."""
+        return FlightReport({v.robot_id: (v.status.value, v.reason) for v in self.vehicles},
+                            tuple(v.robot_id for v in self.vehicles if not v.ok))
 
     def _emergency_landing(self) -> None:
         try:

@@ -8,15 +8,14 @@
                  [--max-speed 0.5] [--loss P] [--latency L] [--budget BYTES]
                  [--range-noise M] [--bearing-noise RAD] [--no-progress]
 
-Robots get ids 0..N-1 and a simple kinematic body: a holonomic point that
-keeps its heading (yaw 0, so its frame is the world frame) and moves in the
-XY plane, commanded by two host functions the script may call each step:
-
-* ``goto(x, y)`` -- move towards the point (x, y) given relative to the
-  robot, in its frame and in the hub's distance unit (``--unit``), at most
-  ``--max-speed`` m/s; the target is kept until reached or replaced;
-* ``velocity(vx, vy)`` -- move with this velocity (unit per second, robot
-  frame, clipped to ``--max-speed``) until the next command.
+Robots get ids 0..N-1 and a simple kinematic body (:class:`Kinematics`): a
+holonomic point that keeps its heading (yaw 0, so its frame is the world
+frame), driven by the hooks of the robot I/O contract (docs/hooks.md) as a
+vehicle would be: ``goto(dx, dy[, dz])`` and ``set_velocity`` /
+``velocity(vx, vy[, vz])`` in the robot frame and the hub's distance unit
+(``--unit``), ``goto_abs``, ``takeoff``, ``land``, ``hover``...; at most
+``--max-speed`` m/s.  ``pose`` (with ``velocity``), ``flying`` and
+``armed`` are published before every step.
 
 Each robot's ``log`` lines are printed prefixed with ``[R<id>] ``; a progress
 bar (tqdm) goes to standard error,
@@ -69,7 +68,18 @@ def layout_positions(n: int, layout: str, spacing: float,
 
 
 class Kinematics:
-    """Holonomic point robots driven by the ``goto``/``velocity`` hook calls."""
+    """Holonomic point robots that obey the robot I/O contract (:mod:`pybuzz.robot`).
+
+    Each robot keeps its heading (yaw 0: its frame is the world frame) and
+    moves at most ``max_speed`` m/s.  Commands, the last of a step winning:
+    ``goto(dx, dy[, dz])`` / ``set_velocity(vx, vy[, vz])`` (alias
+    ``velocity``) in the robot frame and the hub's distance unit (as
+    ``neighbors`` reports it); ``goto_abs`` / ``navigation`` to a world
+    position in metres (as ``pose`` reports it); ``hover`` stops;
+    ``takeoff([h])`` climbs to ``h`` m (default 1.0) and ``land`` descends to
+    the ground (``flying`` is 1 from take-off until landed); ``arm`` /
+    ``disarm`` set ``armed``.  A target is kept until reached or replaced.
+    """
 
     def __init__(self, positions: NDArray[np.float64], *, dt: float, max_speed: float,
                  scale: float) -> None:
@@ -80,26 +90,42 @@ class Kinematics:
         self.scale = float(scale)           # hub unit per metre
         self.target = np.full((n, 3), np.nan)
         self.vel = np.zeros((n, 3))
+        self.last_vel = np.zeros((n, 3))    # velocity of the last advance (pose.velocity)
+        #: flying, armed of every robot (the sensor globals)
+        self.status = np.zeros((n, 2))
 
-    def command(self, k: int, calls: Iterable[tuple[str, tuple[Any, ...]]]) -> None:
-        """Apply robot k's hook calls of this step (the last one wins)."""
-        for name, args in calls:
-            nums = [float(a) for a in args[:3] if isinstance(a, (int, float))]
-            if len(nums) < 2 or len(nums) != min(len(args), 3):
-                logger.warning("robot slot %d: %s%r ignored (expected numbers)", k, name, args)
-                continue
-            vec = np.zeros(3)
-            vec[:2] = nums[:2]
-            vec /= self.scale
-            if name == "goto":
+    def command(self, k: int, commands: Iterable[Any]) -> None:
+        """Apply robot k's :class:`~pybuzz.robot.Command` records of this step."""
+        for c in commands:
+            a = c.args
+            if c.name == "goto":
+                vec = np.array([a[0], a[1], a[2] if len(a) > 2 else 0.0]) / self.scale
                 self.target[k] = self.pos[k] + vec
                 self.vel[k] = 0.0
-            elif name == "velocity":
+            elif c.name in ("goto_abs", "navigation"):
+                self.target[k] = a[:3]
+                self.vel[k] = 0.0
+            elif c.name == "set_velocity":
                 self.target[k] = np.nan
-                self.vel[k] = vec
+                self.vel[k] = np.array([a[0], a[1], a[2] if len(a) > 2 else 0.0]) / self.scale
+            elif c.name == "hover":
+                self.target[k] = np.nan
+                self.vel[k] = 0.0
+            elif c.name == "takeoff":
+                self.target[k] = (self.pos[k, 0], self.pos[k, 1], a[0] if a else 1.0)
+                self.vel[k] = 0.0
+                self.status[k] = (1.0, 1.0)
+            elif c.name == "land":
+                self.target[k] = (self.pos[k, 0], self.pos[k, 1], 0.0)
+                self.vel[k] = 0.0
+            elif c.name == "arm":
+                self.status[k, 1] = 1.0
+            elif c.name == "disarm" and not self.status[k, 0]:
+                self.status[k, 1] = 0.0
 
     def advance(self) -> None:
         """Move every robot by one time step."""
+        before = self.pos.copy()
         reach = self.max_speed * self.dt
         has_target = ~np.isnan(self.target[:, 0])
         if has_target.any():
@@ -112,6 +138,10 @@ class Kinematics:
         speed = np.linalg.norm(self.vel, axis=1)
         f = np.where(speed > self.max_speed, self.max_speed / np.maximum(speed, 1e-12), 1.0)
         self.pos += self.vel * f[:, None] * self.dt
+        landed = (self.status[:, 0] != 0) & (self.pos[:, 2] <= 1e-9) & \
+            np.isnan(self.target[:, 0]) & (self.vel[:, 2] <= 0)
+        self.status[landed, 0] = 0.0
+        self.last_vel = (self.pos - before) / self.dt
 
 
 class _Progress:
@@ -233,10 +263,11 @@ def _simulate(args: argparse.Namespace, channel: Any, pos0: NDArray[np.float64],
     progress = _Progress(args.steps, not args.no_progress, err)
     try:
         for t in range(args.steps):
-            hub.step(body.pos)
-            for k, calls in enumerate(hub.outputs.values()):
-                if calls:
-                    body.command(k, calls)
+            hub.step(body.pos, velocities=body.last_vel, status=body.status)
+            for k, rid in enumerate(hub.ids):
+                cmds = hub.commands(rid)
+                if cmds:
+                    body.command(k, cmds)
             body.advance()
             traj[t + 1] = body.pos
             progress.update()

@@ -102,7 +102,7 @@ class DirectStation:
         self.config = config
         self.record = record
         self.errors: list[str] = []
-        self.hub = CommHub(config.comm_range, hooks=("velocity",), pose=True,
+        self.hub = CommHub(config.comm_range, pose=True,
                            log=lambda rid, line: logger.debug("[R%d] %s", rid, line))
         self.vms = self.hub.spawn(range(config.n_uavs), str(script), init=False)
         for vm in self.vms:
@@ -169,9 +169,9 @@ class GroundStationFlight:
     simulated motion capture and fed its position; the station's virtual
     clock steps the three emulators' commanders, then the world, every
     ``physics_dt``.  Take-off is the on-board high-level commander's; the
-    scripts' ``velocity(vx, vy)`` becomes the ``set_velocity`` hook (height
-    held at ``takeoff_height``), through the station's safety filter
-    (minimum separation 10 cm).
+    scripts' ``velocity(vx, vy)`` is the contract's ``set_velocity`` (robot
+    frame, height held at ``takeoff_height``), through the station's safety
+    filter (minimum separation 10 cm).
     """
 
     name = "groundstation"
@@ -198,6 +198,7 @@ class GroundStationFlight:
             str(script), comm_range=config.comm_range, rate_hz=config.control_rate,
             clock=self.clock, takeoff_height=config.takeoff_height,
             safety=SafetyConfig(min_separation=0.10, max_speed=1.0),
+            globals=params, altitude_gain=config.k_alt,
             log=lambda rid, line: logger.debug("[R%d] %s", rid, line))
         self.indices: list[int] = []
         self.emulators = []
@@ -218,26 +219,12 @@ class GroundStationFlight:
 
         self.clock.add(physics)
 
-    def _velocity_hook(self, v: Any) -> Callable[..., None]:
-        c = self.config
-
-        def velocity(vx: float, vy: float) -> None:
-            cy, sy = math.cos(v.yaw), math.sin(v.yaw)
-            vz = c.k_alt * (c.takeoff_height - float(v.position[2]))
-            v.recorder.record("set_velocity", (cy * float(vx) - sy * float(vy),
-                                               sy * float(vx) + cy * float(vy), vz))
-        return velocity
-
     def takeoff(self, world: FabricWorld) -> None:
         gs = self.gs
         gs.connect()
         for v in gs.vehicles:
-            if v.vm is None:
+            if v.vm is None or not v.in_hub:
                 raise RuntimeError(f"{v.name}: {v.reason or 'not connected'}")
-            for k, val in self.params.items():
-                v.vm.globals[k] = val
-            v.vm.register("velocity", self._velocity_hook(v))
-            v.vm.call("init")
         gs.takeoff(self.config.takeoff_height)
         while self.clock.now() < self.config.translation_start - 1e-9:
             gs.tick()
