@@ -72,6 +72,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="seconds a vehicle may take to answer (default 5)")
     p.add_argument("--skip-unreachable", action="store_true",
                    help="fly without the vehicles that do not answer (default: abort)")
+    p.add_argument("--budget", type=int, default=5_000_000, metavar="N",
+                   help="instructions each robot's VM may run per call (0: unlimited; "
+                        "default 5000000): a runaway script stops, its vehicle lands")
+    p.add_argument("--watchdog", type=float, default=None, metavar="S",
+                   help="wall time (s) each robot's step may take (0: unlimited; default "
+                        "0.1 s shared among the vehicles, at most 0.05 s each)")
+    p.add_argument("--on-script-error", choices=["land", "hold"], default="land",
+                   help="what a vehicle whose script failed does: hold 1 s then land "
+                        "(default), or hold until the others land")
     p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
                    help="directory searched by include (repeatable)")
     p.set_defaults(func=run)
@@ -131,7 +140,9 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None) -> int:
                            connect_timeout=args.timeout,
                            on_connect_error="skip" if args.skip_unreachable else "raise",
                            include_path=args.include or None, status=printer,
-                           log=lambda rid, line: printer.log(rid, line))
+                           log=lambda rid, line: printer.log(rid, line),
+                           budget=args.budget or None, watchdog=args.watchdog,
+                           on_script_error=args.on_script_error)
     except BuzzCompileError:
         raise                                    # the CLI prints compile errors itself
     except OSError as exc:

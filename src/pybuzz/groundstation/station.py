@@ -155,7 +155,8 @@ class Vehicle:
     velocity_cmd: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     yaw_rate: float = 0.0
     altitude: float = 0.0                      # held altitude for 2-D gotos
-    last_update: float = -math.inf             # wall time of the last position update
+    last_update: float = -math.inf             # loop time of the last position update
+    last_stamp: float = 0.0                    # the link's timestamp of that update
     status_changed: float = 0.0                # loop time of the last status change
     commands: int = 0                          # hook calls turned into setpoints
     executor: Optional[ThreadPoolExecutor] = None  # blocking commands (MAVLink)
@@ -260,12 +261,16 @@ class GroundStation:
         ``max_depth`` ...).
     globals:
         Globals set in every VM before its ``init()`` (script parameters).
+    hooks:
+        More host functions, ``{name: callable}``, registered in every VM
+        (sensors of your own...).  An exception raised by one stops that
+        robot's script like any script error; the others fly on.
     budget, watchdog:
         Supervision of every robot's step: at most ``budget`` instructions
         per call into its VM, and ``watchdog`` seconds of wall time (default:
         0.1 s shared among the vehicles, at most 50 ms each), so the
-        setpoint stream keeps its pace whatever one script does.  ``None``
-        turns a limit off.
+        setpoint stream keeps its pace whatever one script does.
+        ``budget=None`` and ``watchdog=0`` turn them off.
     on_script_error:
         What a vehicle whose script fails (error, runaway loop or recursion,
         memory cap, watchdog) does: ``"land"`` (hold its position for
@@ -289,6 +294,7 @@ class GroundStation:
                  log: Optional[Callable[[int, str], None]] = None,
                  vm_kwargs: Optional[Dict[str, Any]] = None,
                  globals: Optional[Dict[str, Any]] = None,
+                 hooks: Optional[Dict[str, Callable[..., Any]]] = None,
                  budget: Optional[int] = DEFAULT_BUDGET, watchdog: Optional[float] = None,
                  on_script_error: str = "land", error_hold: float = 1.0,
                  altitude_gain: float = 1.0) -> None:
@@ -307,14 +313,18 @@ class GroundStation:
             raise ValueError("on_script_error must be 'land' or 'hold'")
         if budget is not None and budget < 1:
             raise ValueError("budget must be >= 1 instruction or None")
-        if watchdog is not None and not watchdog > 0:
-            raise ValueError("watchdog must be > 0 seconds or None")
+        if watchdog is not None and not watchdog >= 0:
+            raise ValueError("watchdog must be >= 0 seconds (0: off) or None (default)")
         if not error_hold >= 0:
             raise ValueError("error_hold must be >= 0 seconds")
         self.include_path = list(include_path) if include_path else None
         self.module = load_module(script, include_path=self.include_path)
         self.bytecode: bytes = self.module.bytecode
         self.globals = dict(globals or {})
+        self.hooks = dict(hooks or {})
+        for name, fn in self.hooks.items():
+            if not callable(fn):
+                raise TypeError(f"hook {name!r} is not callable")
         self.budget = budget
         self.watchdog = watchdog
         self.on_script_error = on_script_error
@@ -574,9 +584,11 @@ class GroundStation:
         from ..hub import CommHub
 
         n = sum(v.status == CONNECTED for v in self.vehicles)
-        watchdog = self.watchdog
+        watchdog: Optional[float] = self.watchdog
         if watchdog is None:
             watchdog = min(0.05, VM_TIME_PER_TICK / max(n, 1))
+        elif watchdog == 0:
+            watchdog = None
         self.hub = CommHub(self.comm_range, self.channel, budget=self.budget,
                            watchdog=watchdog)
         for v in self.vehicles:
@@ -586,6 +598,8 @@ class GroundStation:
             kw.setdefault("log", self._logger_for(v.robot_id))
             vm = BuzzVM(robot_id=v.robot_id, budget=self.budget, watchdog=watchdog, **kw)
             v.vm = vm
+            for name, fn in self.hooks.items():
+                vm.register(name, fn)
             try:
                 vm.load(self.module)
                 for name, value in self.globals.items():
@@ -619,7 +633,7 @@ class GroundStation:
     def _sense(self) -> None:
         assert self.clock is not None
         now = self.clock.now()
-        wall = time.monotonic()
+        wall = now
         if self.tracker is not None:
             before = self.tracker.status
             self.tracker.update(self._mocap_frame(now), now)
@@ -648,7 +662,14 @@ class GroundStation:
                     v.position = np.asarray(st.position, dtype=float).copy()
                     v.velocity = np.asarray(st.velocity, dtype=float).copy()
                     v.yaw = float(st.yaw)
-                    v.last_update = st.timestamp
+                    # new telemetry, measured on the loop's clock; a NaN position
+                    # is no position: it does not refresh the link timeout (the
+                    # vehicle lands if it lasts)
+                    if not np.all(np.isfinite(v.position)):
+                        v.position = np.full(3, np.nan)
+                    elif st.timestamp != v.last_stamp:
+                        v.last_stamp = st.timestamp
+                        v.last_update = now
             elif v.emulator is not None:
                 v.yaw = float(v.emulator.body.yaw)
 
@@ -678,7 +699,8 @@ class GroundStation:
             return False
 
     def _check(self) -> None:
-        wall = time.monotonic()
+        assert self.clock is not None
+        wall = self.clock.now()
         for v in self.vehicles:
             if v.status not in (CONNECTED, TAKING_OFF, FLYING, LANDING):
                 continue

@@ -5,7 +5,8 @@
     pybuzz swarm SCRIPT [--robots 50] [--steps 500] [--range 1.5]
                  [--layout grid|random|line] [--spacing S] [--seed 1]
                  [--save traj.npz|traj.csv] [--unit m|cm] [--dt 0.1]
-                 [--max-speed 0.5] [--loss P] [--latency L] [--budget BYTES]
+                 [--max-speed 0.5] [--loss P] [--latency L] [--packet-size BYTES]
+                 [--budget N] [--watchdog S]
                  [--range-noise M] [--bearing-noise RAD] [--no-progress]
 
 Robots get ids 0..N-1 and a simple kinematic body (:class:`Kinematics`): a
@@ -186,7 +187,13 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
     p.add_argument("--max-speed", type=float, default=0.5, help="m/s")
     p.add_argument("--loss", type=float, default=0.0, help="packet loss probability")
     p.add_argument("--latency", type=int, default=0, help="extra steps in transit")
-    p.add_argument("--budget", type=int, default=None, help="packet size in bytes per step")
+    p.add_argument("--packet-size", type=int, default=None, metavar="BYTES",
+                   help="radio packet size per robot and step (default: unlimited)")
+    p.add_argument("--budget", type=int, default=10_000_000, metavar="N",
+                   help="instructions each robot's VM may run per call (0: unlimited; "
+                        "default 10000000): a runaway robot fails, the others go on")
+    p.add_argument("--watchdog", type=float, default=0.5, metavar="S",
+                   help="wall time (s) a robot's call may take (0: unlimited; default 0.5)")
     p.add_argument("--range-noise", type=float, default=0.0, help="metres (std)")
     p.add_argument("--bearing-noise", type=float, default=0.0, help="radians (std)")
     p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
@@ -225,7 +232,7 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     rng = np.random.default_rng(args.seed)
     spacing = args.spacing if args.spacing is not None else 0.8 * args.comm_range
     pos0 = layout_positions(args.robots, args.layout, spacing, rng, args.altitude)
-    channel = ChannelModel(loss=args.loss, latency=args.latency, budget=args.budget,
+    channel = ChannelModel(loss=args.loss, latency=args.latency, budget=args.packet_size,
                            range_noise=args.range_noise, bearing_noise=args.bearing_noise,
                            seed=args.seed)
 
@@ -251,7 +258,8 @@ def _simulate(args: argparse.Namespace, channel: Any, pos0: NDArray[np.float64],
     from .commhub import CommHub
     from .geometry import UNITS
 
-    hub = CommHub(comm_range=args.comm_range, channel=channel, unit=args.unit, log=log)
+    hub = CommHub(comm_range=args.comm_range, channel=channel, unit=args.unit, log=log,
+                  budget=args.budget or None, watchdog=args.watchdog or None)
     seeds = rng.integers(0, 65536, args.robots)
     include = list(args.include) if args.include else None
     module = hub._module_for(args.script, include)
