@@ -146,7 +146,7 @@ bvm_vm *bvm_new_alloc(uint16_t robot_id, bvm_alloc_fn f, void *ud) {
   vm->frames = NULL;
   vm->refs = NULL;
   vm->ref_free = -1;
-  vm->max_depth = 1000;
+  vm->max_depth = BVM_DEFAULT_MAX_DEPTH;
   vm->ilimit = UINT64_MAX;
   vm->print = NULL;
   vm->print_ud = NULL;
@@ -266,6 +266,7 @@ int bvm_execute(bvm_vm *vm) {
   rc = bvmV_call(vm, fidx, 0);
   vm->running_main = 0;
   vm->centry--;
+  if (vm->centry == 0 && BVM_UNLIKELY(vm->stack_size > 4096u)) bvmV_trim(vm);
   if (rc == BVM_OK) vm->main_done = 1;
   if (rc != BVM_OK) {
     vm->nframes = nframes;
@@ -302,6 +303,7 @@ int bvm_call(bvm_vm *vm, bvm_value closure, int argc, const bvm_value *argv, bvm
   vm->centry--;
   if (rc == BVM_OK && ret) *ret = vm->stack[fidx];
   vm->top = fidx;
+  if (vm->centry == 0 && BVM_UNLIKELY(vm->stack_size > 4096u)) bvmV_trim(vm);
   return rc;
 }
 

@@ -150,7 +150,12 @@ int bvm_raise(bvm_vm *vm, bvm_error code, const char *fmt, ...)
  * where it ran out; the VM stays usable after bvm_clear_error(). */
 void bvm_set_budget(bvm_vm *vm, uint64_t instructions);
 uint64_t bvm_instructions_executed(const bvm_vm *vm); /* during the last entry */
-/* Maximum call depth (script and native frames), default 1000. */
+/* Maximum call depth (script and native frames), default
+ * BVM_DEFAULT_MAX_DEPTH.  Script frames live on the VM's heap-allocated
+ * value stack and frame array (counted against the memory cap), so the
+ * limit costs no C stack; exceeding it raises BVM_ERR_STACK "call depth
+ * exceeded" and the VM stays usable after bvm_clear_error(). */
+#define BVM_DEFAULT_MAX_DEPTH 200000u
 void bvm_set_max_depth(bvm_vm *vm, uint32_t depth);
 /* Memory cap in bytes for this VM; 0 = unlimited (default).  Going over it
  * raises BVM_ERR_MEMORY (after a full collection could not free enough). */

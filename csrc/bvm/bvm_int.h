@@ -375,6 +375,9 @@ void bvmG_collect(bvm_vm *vm);
 /* A full collection (bvm_gc, and before giving up on the memory limit). */
 void bvmG_fullcollect(bvm_vm *vm);
 void bvmG_remember(bvm_vm *vm, bvm_table *t);
+/* The VM gave back `bytes` of long-lived memory outside a collection (the
+ * value stack after a deep recursion): lower the collection pacing. */
+void bvmG_released(bvm_vm *vm, size_t bytes);
 /* Write barrier: call after storing key k / value v into table t.  An old
  * table is not traversed by a young collection unless it is on the touched
  * list, so storing a collectable value into one puts it there. */
@@ -420,6 +423,10 @@ int bvmM_position(const bvm_module *m, uint32_t off, const char **file, uint32_t
 int bvmV_compare(bvm_value a, bvm_value b);
 /* Ensure room for n more values above vm->top (may move vm->stack). */
 int bvmV_reserve(bvm_vm *vm, uint32_t n);
+/* Outside any entry (no frames): shrink a value stack / frame array that a
+ * deep recursion left far larger than needed, so that it stops counting
+ * against the memory cap and the collector's pacing. */
+void bvmV_trim(bvm_vm *vm);
 /* Call the value at stack[fidx] with the argc values above it; on success
  * stack[fidx] holds the result and vm->top == fidx + 1.  On failure the
  * error is pending and vm->top == fidx. */

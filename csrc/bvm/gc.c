@@ -109,6 +109,11 @@ static void set_threshold(bvm_vm *vm) {
   }
 }
 
+void bvmG_released(bvm_vm *vm, size_t bytes) {
+  vm->gc_oldlive = vm->gc_oldlive > bytes ? vm->gc_oldlive - bytes : 0;
+  set_threshold(vm);
+}
+
 void bvmG_remember(bvm_vm *vm, bvm_table *t) {
   t->hdr.flags |= BVMO_TOUCHED;
   t->gclist = vm->touched;

@@ -141,6 +141,39 @@ static int grow_frames(bvm_vm *vm) {
   return BVM_OK;
 }
 
+/* Sizes kept by bvmV_trim: small enough not to matter, large enough that
+ * ordinary scripts never reallocate. */
+#define TRIM_STACK 4096u
+#define TRIM_FRAMES 256u
+
+void bvmV_trim(bvm_vm *vm) {
+  size_t freed = 0;
+  if (vm->nframes != 0 || vm->err_code != BVM_OK) return;
+  if (vm->stack_size > TRIM_STACK && vm->top <= TRIM_STACK / 2) {
+    bvm_value *ns = (bvm_value *)bvmA_realloc(vm, vm->stack, sizeof(bvm_value) * vm->stack_size,
+                                              sizeof(bvm_value) * TRIM_STACK);
+    if (ns != NULL) {
+      freed += sizeof(bvm_value) * (vm->stack_size - TRIM_STACK);
+      vm->stack = ns;
+      vm->stack_size = TRIM_STACK;
+    } else {
+      bvmE_forget(vm); /* keeping the larger block is fine */
+    }
+  }
+  if (vm->capframes > TRIM_FRAMES) {
+    bvm_frame *nf = (bvm_frame *)bvmA_realloc(vm, vm->frames, sizeof(bvm_frame) * vm->capframes,
+                                              sizeof(bvm_frame) * TRIM_FRAMES);
+    if (nf != NULL) {
+      freed += sizeof(bvm_frame) * (vm->capframes - TRIM_FRAMES);
+      vm->frames = nf;
+      vm->capframes = TRIM_FRAMES;
+    } else {
+      bvmE_forget(vm);
+    }
+  }
+  if (freed) bvmG_released(vm, freed);
+}
+
 int64_t bvmV_pushroots(bvm_vm *vm, const bvm_value *vals, uint32_t n) {
   int64_t idx;
   uint32_t i;

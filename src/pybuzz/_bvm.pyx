@@ -289,7 +289,7 @@ cdef class BuzzVM:
     """One Buzz virtual machine (one robot).
 
     ``BuzzVM(robot_id=1, script=None, *, log=None, include_path=None,
-    budget=None, max_depth=1000, memory_limit=None, seed=None)``
+    budget=None, max_depth=200000, memory_limit=None, seed=None)``
 
     * ``script``: loaded at once with :meth:`load` when given;
     * ``log``: callable receiving each line written by Buzz's ``log(...)``
@@ -310,7 +310,7 @@ cdef class BuzzVM:
         self._pending_register = []
 
     def __init__(self, int robot_id=1, script=None, *, log=None, include_path=None,
-                 budget=None, max_depth=1000, memory_limit=None, seed=None):
+                 budget=None, max_depth=200000, memory_limit=None, seed=None):
         if self.vm != NULL:
             raise BuzzStateError("invalid state: BuzzVM.__init__ called twice")
         if not 0 <= robot_id <= 0xFFFF:

@@ -140,7 +140,8 @@ def _add_run(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("--robot-id", type=int, default=1, help="robot id (default 1)")
     p.add_argument("--budget", type=int, default=None,
                    help="maximum number of VM instructions (default: unlimited)")
-    p.add_argument("--max-depth", type=int, default=1000, help="maximum call depth (default 1000)")
+    p.add_argument("--max-depth", type=int, default=200000,
+                   help="maximum call depth (default 200000)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed math.rng before the top level (default: seeded from the clock)")
     p.set_defaults(func=cmd_run)
