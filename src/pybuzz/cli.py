@@ -46,15 +46,21 @@ def _include_path(args: argparse.Namespace) -> list[str] | None:
     return list(args.include) if args.include else None
 
 
-def _compile_path(path: str, include_path: list[str] | None) -> bytes:
-    from .compiler import compile_file
+def _compile_path(path: str, include_path: list[str] | None, compat_warnings: bool = True) -> bytes:
+    """Compile ``path``; compatibility warnings (docs/compatibility.md) go to
+    stderr as ``file:line:col: warning: ...`` unless ``compat_warnings`` is false."""
+    from .compiler import compile_file_module
 
     if not os.path.exists(path):
         raise CliError(f"{path}: no such file")
-    return compile_file(path, include_path=include_path)
+    mod = compile_file_module(path, include_path=include_path, compat_warnings=False)
+    if compat_warnings:
+        for w in mod.warnings:
+            _err(f"{w}\n")
+    return mod.to_bytes()
 
 
-def _read_script(path: str, include_path: list[str] | None) -> bytes:
+def _read_script(path: str, include_path: list[str] | None, compat_warnings: bool = True) -> bytes:
     """Bytecode of a ``.bo`` file, or of a ``.bzz`` file compiled now."""
     if path.endswith(".bo"):
         try:
@@ -62,7 +68,7 @@ def _read_script(path: str, include_path: list[str] | None) -> bytes:
                 return f.read()
         except OSError as exc:
             raise CliError(f"{path}: {exc.strerror or exc}") from exc
-    return _compile_path(path, include_path)
+    return _compile_path(path, include_path, compat_warnings)
 
 
 def _bo_name(path: str) -> str:
@@ -77,7 +83,7 @@ def _bo_name(path: str) -> str:
 def cmd_compile(args: argparse.Namespace) -> int:
     src: str = args.source
     out = args.output or _bo_name(src)
-    data = _compile_path(src, _include_path(args))
+    data = _compile_path(src, _include_path(args), not args.no_compat_warnings)
     try:
         Path(out).write_bytes(data)
     except OSError as exc:
@@ -94,6 +100,9 @@ def _add_compile(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> 
     p.add_argument("-o", "--output", help="output file (default: the source with .bo)")
     p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
                    help="directory searched by include (repeatable)")
+    p.add_argument("--no-compat-warnings", action="store_true",
+                   help="do not print warnings about constructs upstream Buzz reads "
+                        "differently (docs/compatibility.md)")
     p.set_defaults(func=cmd_compile)
 
 
@@ -102,7 +111,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     script: str = args.script
     name = _bo_name(script)
-    data = _read_script(script, _include_path(args))
+    data = _read_script(script, _include_path(args), not args.no_compat_warnings)
     try:
         vm = BuzzVM(robot_id=args.robot_id, budget=args.budget, max_depth=args.max_depth,
                     seed=args.seed)
@@ -138,6 +147,9 @@ def _add_run(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
                    help="directory searched by include (repeatable)")
     p.add_argument("--robot-id", type=int, default=1, help="robot id (default 1)")
+    p.add_argument("--no-compat-warnings", action="store_true",
+                   help="do not print warnings about constructs upstream Buzz reads "
+                        "differently (docs/compatibility.md)")
     p.add_argument("--budget", type=int, default=None,
                    help="maximum number of VM instructions (default: unlimited)")
     p.add_argument("--max-depth", type=int, default=200000,

@@ -160,7 +160,30 @@ ERROR_CLASSES: dict[str, type[BuzzRuntimeError]] = {
     "MESSAGE": BuzzMessageError,
 }
 
+class BuzzCompatibilityWarning(UserWarning):
+    """A construct that PyBuzz and upstream Buzz read differently.
+
+    Emitted by the compiler (``pybuzz compile``/``pybuzz run`` print it, the
+    API raises it through :mod:`warnings`) so that a script meant for both
+    toolchains can be fixed; ``compat_id`` names the entry of
+    ``docs/compatibility.md``.  ``str(w)`` is ``file:line:col: warning: message``.
+    Silence it with ``compat_warnings=False`` (compiler functions,
+    ``--no-compat-warnings`` on the command line) or a :mod:`warnings` filter.
+    """
+
+    def __init__(self, message: str, file: str | None = None, line: int | None = None,
+                 col: int | None = None, compat_id: str | None = None) -> None:
+        self.message = message
+        self.file = file
+        self.line = line
+        self.col = col
+        self.compat_id = compat_id
+        where = f"{file}:{line}:{col}: " if file is not None else ""
+        super().__init__(f"{where}warning: {message}")
+
+
 __all__ = [
+    "BuzzCompatibilityWarning",
     "BuzzError", "BuzzCompileError", "BuzzBytecodeError", "BuzzRuntimeError",
     "BuzzTypeError", "BuzzArgumentError", "BuzzStackError", "BuzzArithmeticError",
     "BuzzSwarmError", "BuzzBudgetError", "BuzzMemoryError", "BuzzHostError",

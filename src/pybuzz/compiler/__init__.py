@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from typing import Optional, Union
 
-from ..errors import BuzzCompileError
+from ..errors import BuzzCompatibilityWarning, BuzzCompileError
 from .bytecode import Module, disassemble
 from .codegen import CodeGen
 from .includes import IncludePath, resolve_include
@@ -33,7 +34,12 @@ def _canonical_name(filename: str) -> str:
     return os.path.realpath(filename)
 
 
-def _compile(src: SourceFile, include_path: IncludePath) -> Module:
+def _emit(found: list[BuzzCompatibilityWarning]) -> None:
+    for w in found:
+        warnings.warn_explicit(w, BuzzCompatibilityWarning, w.file or "<buzz>", w.line or 0)
+
+
+def _compile(src: SourceFile, include_path: IncludePath, compat_warnings: bool = True) -> Module:
     files: list[str] = []
 
     def on_file(path: str) -> None:
@@ -45,23 +51,28 @@ def _compile(src: SourceFile, include_path: IncludePath) -> Module:
     if old_limit < _RECURSION_LIMIT:
         sys.setrecursionlimit(_RECURSION_LIMIT)
     try:
-        prog = Parser(stream).parse()
-        return CodeGen(prog, files).build()
+        parser = Parser(stream)
+        prog = parser.parse()
+        mod = CodeGen(prog, files).build()
+        mod.warnings = parser.warnings
     except RecursionError:
         raise BuzzCompileError("Syntax error: program nested too deeply", src.path) from None
     finally:
         if old_limit < _RECURSION_LIMIT:
             sys.setrecursionlimit(old_limit)
+    if compat_warnings:
+        _emit(mod.warnings)
+    return mod
 
 
 def compile_module(text: Union[str, bytes], filename: str = "<string>",
-                   include_path: IncludePath = None) -> Module:
+                   include_path: IncludePath = None, compat_warnings: bool = True) -> Module:
     """Compile source text to a :class:`Module` (see :func:`compile_source`)."""
-    return _compile(SourceFile(_canonical_name(filename), text), include_path)
+    return _compile(SourceFile(_canonical_name(filename), text), include_path, compat_warnings)
 
 
 def compile_source(text: Union[str, bytes], filename: str = "<string>",
-                   include_path: IncludePath = None) -> bytes:
+                   include_path: IncludePath = None, compat_warnings: bool = True) -> bytes:
     """Compile Buzz source text to module bytes.
 
     ``filename`` names the source in positions (made canonical unless it is
@@ -69,12 +80,17 @@ def compile_source(text: Union[str, bytes], filename: str = "<string>",
     directories (or an ``os.pathsep``-separated string) searched for
     ``include`` files after the working directory and before
     ``BUZZ_INCLUDE_PATH`` and the bundled standard library.
+    Constructs that upstream Buzz reads differently are reported as
+    :class:`~pybuzz.BuzzCompatibilityWarning` through :mod:`warnings`
+    (``file:line:col``, docs/compatibility.md), unless ``compat_warnings``
+    is false; the module's ``warnings`` list holds them either way.
     Raises :class:`BuzzCompileError`.
     """
-    return compile_module(text, filename, include_path).to_bytes()
+    return compile_module(text, filename, include_path, compat_warnings).to_bytes()
 
 
-def compile_file_module(path: Union[str, "os.PathLike[str]"], include_path: IncludePath = None) -> Module:
+def compile_file_module(path: Union[str, "os.PathLike[str]"], include_path: IncludePath = None,
+                        compat_warnings: bool = True) -> Module:
     """Compile a source file to a :class:`Module` (see :func:`compile_file`)."""
     name = os.fspath(path)
     real: Optional[str] = resolve_include(name, include_path)
@@ -85,18 +101,20 @@ def compile_file_module(path: Union[str, "os.PathLike[str]"], include_path: Incl
             data = fh.read()
     except OSError:
         raise BuzzCompileError(f"Can't read '{name}'") from None
-    return _compile(SourceFile(real, data), include_path)
+    return _compile(SourceFile(real, data), include_path, compat_warnings)
 
 
-def compile_file(path: Union[str, "os.PathLike[str]"], include_path: IncludePath = None) -> bytes:
+def compile_file(path: Union[str, "os.PathLike[str]"], include_path: IncludePath = None,
+                 compat_warnings: bool = True) -> bytes:
     """Compile a Buzz source file to module bytes.
 
     The file is located like an ``include`` (as given, then the include
-    path); positions use its canonical absolute path.
+    path); positions use its canonical absolute path.  Compatibility
+    warnings as for :func:`compile_source`.
     Raises :class:`BuzzCompileError`.
     """
-    return compile_file_module(path, include_path).to_bytes()
+    return compile_file_module(path, include_path, compat_warnings).to_bytes()
 
 
 __all__ = ["compile_source", "compile_file", "compile_module", "compile_file_module",
-           "Module", "disassemble", "BuzzCompileError"]
+           "Module", "disassemble", "BuzzCompileError", "BuzzCompatibilityWarning"]

@@ -95,6 +95,8 @@ class Module:
     debug: list[DebugEntry] = field(default_factory=list)
     version_minor: int = VERSION_MINOR
     flags: int = 0
+    #: compatibility warnings of the compilation (not serialised)
+    warnings: list = field(default_factory=list, compare=False, repr=False)
 
     # ------------------------------------------------------------ serialisation
 

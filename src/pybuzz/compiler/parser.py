@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-from ..errors import BuzzCompileError
+from ..errors import BuzzCompatibilityWarning, BuzzCompileError
 from . import ast as A
 from .lexer import Pos, T, Token, TokenStream, compile_error, float_literal, int_literal
 
@@ -119,6 +119,11 @@ class Parser:
         self.fs = FuncState(main, True)
         self.prev: Optional[Token] = None
         self.tok: Token = stream.next()
+        #: constructs upstream Buzz reads differently (docs/compatibility.md)
+        self.warnings: list[BuzzCompatibilityWarning] = []
+        #: a bare ``return`` that ended at a statement end before a statement:
+        #: (the return token, the next token), classified by :meth:`statement`
+        self._bare_return: Optional[tuple[Token, Token]] = None
 
     # ------------------------------------------------------------ helpers
 
@@ -156,6 +161,35 @@ class Parser:
     # ------------------------------------------------------------ statements
 
     def statement(self) -> Optional[A.Stmt]:
+        pending, self._bare_return = self._bare_return, None
+        st = self._statement()
+        if pending is not None:
+            self._warn_bare_return(pending[0], pending[1], st)
+        return st
+
+    def _warn(self, pos: Pos, message: str, compat_id: str) -> None:
+        self.warnings.append(BuzzCompatibilityWarning(message, pos.file, pos.line, pos.col,
+                                                      compat_id))
+
+    def _warn_bare_return(self, kw: Token, nxt: Token, st: Optional[A.Stmt]) -> None:
+        """A bare ``return`` ended by a statement end, followed by statement ``st``
+        starting at ``nxt``: upstream reads on (docs/compatibility.md BARE-RETURN)."""
+        where = f"line {nxt.pos.line}" if nxt.pos.file == kw.pos.file else \
+            f"{nxt.pos.file}:{nxt.pos.line}"
+        if isinstance(st, A.CallStmt):
+            what = (f"upstream Buzz reads the call on {where} as the value to return "
+                    f"(it runs that call and returns its result)")
+        elif isinstance(st, A.Assign) and nxt.kind is T.ID:
+            what = (f"upstream Buzz returns the value of what precedes the '=' on {where} "
+                    f"and then rejects the '=' (syntax error)")
+        else:
+            what = (f"upstream Buzz reads {where} as the value to return and rejects "
+                    f"'{nxt.text}' there (syntax error)")
+        self._warn(kw.pos, f"bare 'return' ends at the statement end here, returning nil; "
+                           f"{what}; write 'return nil' to mean nil in both",
+                   "BARE-RETURN")
+
+    def _statement(self) -> Optional[A.Stmt]:
         k = self.tok.kind
         if k is T.VAR:
             return self.var_decl()
@@ -303,6 +337,12 @@ class Parser:
         kw = self.advance()
         t = self.tok
         if t.nl_before or t.kind in _BLOCK_END:
+            if t.kind is T.EOF:
+                self._warn(kw.pos, "bare 'return' at the end of the input returns nil; upstream "
+                                   "Buzz rejects it (syntax error); write 'return nil' to mean "
+                                   "nil in both", "BARE-RETURN")
+            elif t.kind not in _BLOCK_END:
+                self._bare_return = (kw, t)
             return A.Return(None, kw.pos)  # B13 fixed
         return A.Return(self.condition(), kw.pos)
 
