@@ -135,20 +135,24 @@ static int swarm_names(bvm_vm *vm, sw_state *st) {
   return BVM_OK;
 }
 
-/* New swarm table {id, others, join, leave, in, select, exec}. */
+/* New swarm table {others, join, leave, in, select, exec, id}, filled in
+ * upstream's order so that iterating it gives upstream's order
+ * (docs/compatibility.md BUILTIN-ORDER): upstream stores `others` a second
+ * time after `exec` (which moves it to the end of its bucket) and `id` last. */
 static int make_swarm_table(bvm_vm *vm, sw_state *st, uint16_t id, bvm_value *out) {
   bvm_value t;
   int rc;
   if ((rc = swarm_names(vm, st)) != BVM_OK) return rc;
   t = bvm_table_new(vm);
   if (bvm_typeof(t) != BVM_TTABLE) return sw_fail(vm);
-  if ((rc = bvm_table_put(vm, t, st->n_id, bvm_int(id))) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_others, sw_others)) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_join, sw_join)) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_leave, sw_leave)) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_in, sw_in)) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_select, sw_select)) != BVM_OK) return rc;
   if ((rc = sw_put_native(vm, t, st->n_exec, sw_exec)) != BVM_OK) return rc;
+  if ((rc = sw_put_native(vm, t, st->n_others, sw_others)) != BVM_OK) return rc;
+  if ((rc = bvm_table_put(vm, t, st->n_id, bvm_int(id))) != BVM_OK) return rc;
   *out = t;
   return BVM_OK;
 }
