@@ -358,6 +358,35 @@ static int build_xcode(bvm_module *m) {
   return 0;
 }
 
+/* Whether buf has the shape of an upstream Buzz module (u16 string count,
+ * that many NUL-terminated printable strings, then byte code: opcodes 0..46,
+ * those from 35 on with a 4-byte argument): such a module gets a message of
+ * its own. */
+static int looks_upstream(const uint8_t *buf, size_t len) {
+  size_t pos = 2, i, n;
+  int done = 0;
+  if (buf == NULL || len < 3) return 0;
+  n = (size_t)buf[0] | ((size_t)buf[1] << 8);
+  for (i = 0; i < n; i++) {
+    while (pos < len && buf[pos] != 0) {
+      if (buf[pos] < 0x20 && buf[pos] != '\t' && buf[pos] != '\n') return 0;
+      pos++;
+    }
+    if (pos >= len) return 0;
+    pos++; /* the NUL */
+  }
+  /* then whole instructions up to the end, starting with the registration
+   * prologue (pushs, or the nop ending an empty one), with a done */
+  if (pos >= len || (buf[pos] != 37 && buf[pos] != 0)) return 0;
+  while (pos < len) {
+    uint8_t op = buf[pos];
+    if (op > 46) return 0;
+    if (op == 1) done = 1;
+    pos += op >= 35 ? 5 : 1;
+  }
+  return pos == len && done;
+}
+
 bvm_module *bvm_module_new(const uint8_t *buf, size_t len, char *err, size_t errlen) {
   reader rd, *r = &rd;
   bvm_module *m;
@@ -373,6 +402,12 @@ bvm_module *bvm_module_new(const uint8_t *buf, size_t len, char *err, size_t err
   rd.err = err;
   rd.errlen = errlen;
   if (err != NULL && errlen > 0) err[0] = '\0';
+  if ((buf == NULL || len < 4 || buf[0] != 0x89) && looks_upstream(buf, len)) {
+    fail(r, "not a PyBuzz module: this is upstream Buzz bytecode (bzzasm/bzzc output), which "
+            "PyBuzz does not load; compile the .bzz source with pybuzz "
+            "(docs/compatibility.md UPSTREAM-BYTECODE)");
+    return NULL;
+  }
   if (buf == NULL || len < 40) {
     fail(r, "truncated module: %zu bytes, the header alone has 40", buf == NULL ? 0 : len);
     return NULL;

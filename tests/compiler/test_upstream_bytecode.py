@@ -1,0 +1,62 @@
+"""Upstream Buzz modules (docs/compatibility.md UPSTREAM-BYTECODE).
+
+PyBuzz does not load upstream's ``.bo`` format (u16 string count, NUL-terminated
+strings, byte code; the layout upstream documents for ``bzzasm`` output) yet;
+such a module is recognised and rejected with a message that says what it is,
+instead of a generic "bad magic".
+"""
+from __future__ import annotations
+
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import pybuzz
+
+UPSTREAM_MESSAGE = ("not a PyBuzz module: this is upstream Buzz bytecode (bzzasm/bzzc output), "
+                    "which PyBuzz does not load; compile the .bzz source with pybuzz "
+                    "(docs/compatibility.md UPSTREAM-BYTECODE)")
+
+
+def _op(code: int, arg: int | None = None) -> bytes:
+    return bytes([code]) if arg is None else bytes([code]) + struct.pack("<i", arg)
+
+
+def upstream_module() -> bytes:
+    """``function f() { log(1) }`` / ``f()`` as upstream lays it out: strings,
+    the registration prologue (pushs, pushcn, gstore; nop), the top level
+    ending in done, then the function body."""
+    strings = [b"f", b"log"]
+    top = (_op(2) + _op(37, 0) + _op(28) + _op(36, 0) + _op(33) + _op(4) + _op(1))
+    prologue_len = 5 + 5 + 1 + 1
+    body_at = prologue_len + len(top)
+    body = _op(2) + _op(37, 1) + _op(28) + _op(36, 1) + _op(36, 1) + _op(33) + _op(4) + _op(5)
+    code = _op(37, 0) + _op(38, body_at) + _op(29) + _op(0) + top + body
+    return struct.pack("<H", len(strings)) + b"".join(s + b"\0" for s in strings) + code
+
+
+def test_vm_rejects_an_upstream_module_with_its_own_message() -> None:
+    vm = pybuzz.BuzzVM(robot_id=1, log=lambda line: None)
+    with pytest.raises(pybuzz.BuzzBytecodeError) as info:
+        vm.load(upstream_module())
+    vm.close()
+    assert str(info.value) == UPSTREAM_MESSAGE
+
+
+def test_other_garbage_is_still_bad_magic() -> None:
+    vm = pybuzz.BuzzVM(robot_id=1, log=lambda line: None)
+    with pytest.raises(pybuzz.BuzzBytecodeError) as info:
+        vm.load(b"\x01\x00abc" + bytes(60))  # a string not NUL-terminated before the end
+    vm.close()
+    assert "bad magic" in str(info.value)
+
+
+def test_cli_run_reports_an_upstream_module(tmp_path: Path) -> None:
+    (tmp_path / "prog.bo").write_bytes(upstream_module())
+    res = subprocess.run([sys.executable, "-m", "pybuzz", "run", "prog.bo"], cwd=tmp_path,
+                         capture_output=True, text=True, check=False)
+    assert res.returncode == 1
+    assert res.stderr == f"pybuzz: prog.bo: {UPSTREAM_MESSAGE}\n"
