@@ -60,3 +60,45 @@ def test_cli_run_reports_an_upstream_module(tmp_path: Path) -> None:
                          capture_output=True, text=True, check=False)
     assert res.returncode == 1
     assert res.stderr == f"pybuzz: prog.bo: {UPSTREAM_MESSAGE}\n"
+
+
+# ------------------------------------------------------- fuzzing the recogniser
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+FUZZ = settings(max_examples=300, deadline=None, database=None, derandomize=True,
+                suppress_health_check=[HealthCheck.too_slow])
+
+
+def _load_error(data: bytes) -> pybuzz.BuzzError | None:
+    vm = pybuzz.BuzzVM(robot_id=1, log=lambda line: None, budget=10_000)
+    try:
+        vm.load(data)
+    except pybuzz.BuzzError as exc:
+        return exc
+    finally:
+        vm.close()
+    return None
+
+
+@FUZZ
+@given(st.lists(st.tuples(st.integers(0, 54), st.integers(0, 255)), min_size=1, max_size=6),
+       st.integers(0, 55))
+def test_mutated_upstream_modules_are_rejected_cleanly(edits: list[tuple[int, int]],
+                                                       cut: int) -> None:
+    data = bytearray(upstream_module())
+    for pos, byte in edits:
+        data[pos % len(data)] = byte
+    exc = _load_error(bytes(data[: max(cut, 1)]))
+    assert isinstance(exc, pybuzz.BuzzBytecodeError), repr(exc)
+
+
+@FUZZ
+@given(st.lists(st.binary(max_size=12).filter(lambda b: b"\0" not in b), max_size=5),
+       st.lists(st.tuples(st.integers(0, 46), st.integers(-3, 300)), max_size=20))
+def test_random_upstream_shaped_modules_are_rejected_cleanly(
+        strings: list[bytes], code: list[tuple[int, int]]) -> None:
+    data = struct.pack("<H", len(strings)) + b"".join(s + b"\0" for s in strings)
+    data += b"".join(_op(op, arg if op >= 35 else None) for op, arg in code)
+    exc = _load_error(data)
+    assert isinstance(exc, pybuzz.BuzzBytecodeError), repr(exc)
