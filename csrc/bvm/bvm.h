@@ -158,7 +158,12 @@ uint64_t bvm_instructions_executed(const bvm_vm *vm); /* during the last entry *
  * fn = NULL removes it; every = 0 means 65536. */
 typedef int (*bvm_check_fn)(bvm_vm *vm, void *ud);
 void bvm_set_check(bvm_vm *vm, bvm_check_fn fn, void *ud, uint64_t every);
-/* Maximum call depth (script and native frames), default 1000. */
+/* Maximum call depth (script and native frames), default
+ * BVM_DEFAULT_MAX_DEPTH.  Script frames live on the VM's heap-allocated
+ * value stack and frame array (counted against the memory cap), so the
+ * limit costs no C stack; exceeding it raises BVM_ERR_STACK "call depth
+ * exceeded" and the VM stays usable after bvm_clear_error(). */
+#define BVM_DEFAULT_MAX_DEPTH 200000u
 void bvm_set_max_depth(bvm_vm *vm, uint32_t depth);
 /* Memory cap in bytes for this VM; 0 = unlimited (default).  Going over it
  * raises BVM_ERR_MEMORY (after a full collection could not free enough). */

@@ -328,7 +328,7 @@ cdef class BuzzVM:
     """One Buzz virtual machine (one robot).
 
     ``BuzzVM(robot_id=1, script=None, *, log=None, include_path=None,
-    budget=None, max_depth=1000, memory_limit=None, seed=None, watchdog=None)``
+    budget=None, max_depth=200000, memory_limit=None, seed=None, watchdog=None)``
 
     * ``script``: loaded at once with :meth:`load` when given;
     * ``log``: callable receiving each line written by Buzz's ``log(...)``
@@ -359,7 +359,7 @@ cdef class BuzzVM:
         self._pending_register = []
 
     def __init__(self, int robot_id=1, script=None, *, log=None, include_path=None,
-                 budget=None, max_depth=1000, memory_limit=None, seed=None,
+                 budget=None, max_depth=200000, memory_limit=None, seed=None,
                  watchdog=None):
         if self.vm != NULL:
             raise BuzzStateError("invalid state: BuzzVM.__init__ called twice")

@@ -687,16 +687,7 @@ class GroundStation:
 
     # ------------------------------------------------------------------ checks
     def _link_alive(self, v: Vehicle) -> bool:
-        link = v.link
-        if link is None or not link.is_open:
-            return False
-        cf = getattr(link, "cf", None)
-        if v.kind == "crazyflie" and (cf is None or getattr(cf, "link", None) is None):
-            return False            # cflib dropped the driver (link error callback)
-        try:
-            return bool(link.state.connected)
-        except LinkError:
-            return False
+        return v.link is not None and v.link.alive
 
     def _check(self) -> None:
         assert self.clock is not None
@@ -763,7 +754,8 @@ class GroundStation:
         answers; virtual time must stay deterministic), or on the vehicle's
         worker thread when it blocks on acknowledgements (MAVLink), so the
         loop keeps streaming to the others.  False if it failed at once."""
-        if v.kind != "mavlink" or (self.clock is not None and self.clock.virtual):
+        assert v.link is not None
+        if not v.link.commands_block or (self.clock is not None and self.clock.virtual):
             try:
                 fn(*args)
             except LinkError as exc:
@@ -807,7 +799,7 @@ class GroundStation:
                 except Exception as exc:  # noqa: BLE001
                     logger.debug("%s: close: %s", name, exc)
 
-            if v.kind == "mavlink" and not (self.clock is not None and self.clock.virtual):
+            if link.commands_block and not (self.clock is not None and self.clock.virtual):
                 # its commands wait for acknowledgements: never block the loop on them
                 if v.executor is None:
                     v.executor = ThreadPoolExecutor(max_workers=1,
@@ -1015,7 +1007,7 @@ class GroundStation:
                 self._land(v, "take-off timeout")
             elif v.status == LANDING and v.pending is None:
                 armed = False
-                if v.kind == "mavlink" and v.link is not None:
+                if v.link is not None and v.link.reports_disarm:
                     try:
                         armed = v.link.state.armed
                     except LinkError:

@@ -104,6 +104,12 @@ class Link(abc.ABC):
 
     #: default setpoint re-send rate in Hz
     DEFAULT_RATE = 20.0
+    #: on-board commands (take-off, land, arm) wait for the vehicle's
+    #: acknowledgement: a ground station runs them off its loop thread
+    commands_block = False
+    #: the vehicle reports when its motors are disarmed (``state.armed``), so
+    #: a landing is confirmed only once it has disarmed
+    reports_disarm = False
 
     def __init__(self, uri: str, *, rate: Optional[float] = None) -> None:
         self.uri = uri
@@ -138,6 +144,16 @@ class Link(abc.ABC):
     @property
     def is_open(self) -> bool:
         return self._open
+
+    @property
+    def alive(self) -> bool:
+        """True while the link is open and the vehicle is heard."""
+        if not self._open:
+            return False
+        try:
+            return bool(self.state.connected)
+        except LinkError:
+            return False
 
     def __enter__(self) -> "Link":
         self.open()

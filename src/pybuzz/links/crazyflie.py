@@ -76,6 +76,14 @@ class CrazyflieLink(Link):
     ``auto_stream`` starts the background re-send thread on open.
     """
 
+    @property
+    def alive(self) -> bool:
+        """Open, heard, and cflib still has its driver (a link error drops it)."""
+        cf = getattr(self, "cf", None)
+        if cf is None or getattr(cf, "link", None) is None:
+            return False
+        return super().alive
+
     DEFAULT_RATE = 20.0
 
     def __init__(self, uri: str, *, light: bool = True, rate: Optional[float] = None,

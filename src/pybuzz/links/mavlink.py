@@ -60,6 +60,9 @@ class MavlinkLink(Link):
     ``rate``: setpoint re-send rate (Hz, default 10; ArduPilot / PX4 want > 2).
     """
 
+    commands_block = True
+    reports_disarm = True
+
     DEFAULT_RATE = 10.0
 
     def __init__(self, uri: str, *, rate: Optional[float] = None, source_system: int = 255,
