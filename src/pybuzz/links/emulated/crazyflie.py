@@ -574,7 +574,14 @@ class EmulatedCrazyflie:
                     self.setpoint = _Setpoint("stop", timestamp=now)
         sp = self.setpoint
         age = now - sp.timestamp
-        if sp.kind not in ("null", "stop"):
+        if sp.kind in ("null", "stop"):
+            # commander.c ages every setpoint, a stop too: once it is older than
+            # the stabilize timeout its priority lapses and the high-level
+            # commander may fly again (cflib's close_link ends with a zero-thrust
+            # setpoint, which must not lock out the next connection's take-off)
+            if age > WDT_STABILIZE and self.priority == PRIORITY_CRTP:
+                self.priority = PRIORITY_DISABLE
+        else:
             if age > WDT_SHUTDOWN:
                 if self.watchdog != "shutdown":
                     logger.info("emulated cf %d: watchdog shutdown", self.index)
