@@ -35,10 +35,17 @@ import numpy as np
 
 from . import crtp
 from .crtp import Port
+from .memory import TYPE_TRAJ, MemorySubsystem, default_memories
+from .trajectory import PiecewiseTrajectory, parse_compressed, parse_poly4d
 
 __all__ = ["EmulatedCrazyflie", "LOG_VARIABLES", "PARAMETERS"]
 
 logger = logging.getLogger(__name__)
+
+#: trajectory definitions the high-level commander holds (ids 0..9)
+NUM_TRAJECTORY_DEFINITIONS = 10
+TRAJECTORY_LOCATION_MEM = 1
+TRAJECTORY_TYPE_POLY4D = 0
 
 PRIORITY_DISABLE = 0
 PRIORITY_HIGHLEVEL = 1
@@ -134,6 +141,17 @@ class _Plan:
 
 
 @dataclass
+class _TrajectoryPlan:
+    """A high-level commander plan that follows an uploaded trajectory."""
+
+    trajectory: PiecewiseTrajectory
+    kind: str = "trajectory"
+
+    def sample(self, t: float) -> Tuple[np.ndarray, np.ndarray, float, bool]:
+        return self.trajectory.sample(t)
+
+
+@dataclass
 class _Setpoint:
     kind: str                      # position, velocity, hover, level, null, stop, trajectory
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -183,7 +201,10 @@ class EmulatedCrazyflie:
         self.extpos_count = 0
         self.priority = PRIORITY_DISABLE
         self.setpoint = _Setpoint("null", timestamp=-math.inf)
-        self.plan: Optional[_Plan] = None
+        self.plan: Optional[Any] = None   # _Plan or _TrajectoryPlan
+        self.memory = MemorySubsystem(default_memories())
+        #: define_trajectory table: id -> (type, offset, n_pieces)
+        self.trajectories: Dict[int, Tuple[int, int, int]] = {}
         self.hl_group_mask = 0
         self.watchdog = "ok"              # ok | level | shutdown
         self.decoded: List[Any] = []      # last decoded commands (bounded), for tests
@@ -344,8 +365,14 @@ class EmulatedCrazyflie:
         self._send(Port.LOGGING, 1, bytes([cmd, bid, err]))
 
     def _mem(self, ch: int, data: bytes) -> None:
-        if ch == 0 and data and data[0] == 1:          # number of memories: none
-            self._send(Port.MEM, 0, bytes([1, 0]))
+        reply = self.memory.handle(ch, data)
+        if reply is not None:
+            self._send(Port.MEM, ch, reply)
+
+    @property
+    def trajectory_memory(self) -> bytearray:
+        """The bytes of the trajectory memory (what cflib's TrajectoryMemory writes)."""
+        return self.memory.of_type(TYPE_TRAJ)[0].data  # type: ignore[attr-defined, no-any-return]
 
     # -- parameters --------------------------------------------------------------
     def _param_bytes(self, i: int) -> bytes:
@@ -458,6 +485,9 @@ class EmulatedCrazyflie:
         if cmd.kind == "set_group_mask":
             self.hl_group_mask = cmd.group_mask
             return
+        if cmd.kind == "define_trajectory":
+            self._define_trajectory(cmd)
+            return
         if cmd.group_mask and not (cmd.group_mask & self.hl_group_mask):
             return
         if not self.params["commander.enHighLevel"]:
@@ -484,6 +514,47 @@ class EmulatedCrazyflie:
                 goal = goal + cur_pos
                 yaw1 = cur_yaw + cmd.yaw
             self.plan = _Plan("go_to", self.time, cmd.duration, cur_pos, goal, cur_yaw, yaw1)
+        elif cmd.kind == "start_trajectory":
+            traj = self._trajectory(cmd)
+            if traj is not None:
+                if cmd.relative:
+                    traj.make_relative(cur_pos, cur_yaw, cmd.relative_yaw)
+                self.plan = _TrajectoryPlan(traj)
+
+    def _define_trajectory(self, cmd: crtp.HighLevelCommand) -> None:
+        if cmd.trajectory_id >= NUM_TRAJECTORY_DEFINITIONS:
+            logger.warning("emulated cf %d: trajectory id %d out of range", self.index,
+                           cmd.trajectory_id)
+        elif cmd.location != TRAJECTORY_LOCATION_MEM:
+            logger.warning("emulated cf %d: trajectory location %d not supported", self.index,
+                           cmd.location)
+        else:
+            self.trajectories[cmd.trajectory_id] = (cmd.trajectory_type, cmd.offset,
+                                                    cmd.n_pieces)
+
+    def _trajectory(self, cmd: crtp.HighLevelCommand) -> Optional[PiecewiseTrajectory]:
+        """The trajectory ``start_trajectory`` names, read from memory now."""
+        entry = self.trajectories.get(cmd.trajectory_id)
+        if entry is None:
+            logger.warning("emulated cf %d: trajectory %d is not defined", self.index,
+                           cmd.trajectory_id)
+            return None
+        ttype, offset, n = entry
+        try:
+            if ttype == TRAJECTORY_TYPE_POLY4D:
+                segments = parse_poly4d(bytes(self.trajectory_memory), offset, n)
+            else:
+                if cmd.time_scale != 1.0 or cmd.reversed:
+                    # as the firmware: compressed ones run forwards at scale 1 only
+                    raise ValueError("a compressed trajectory cannot be time-scaled "
+                                     "or reversed")
+                segments = parse_compressed(bytes(self.trajectory_memory), offset, n)
+            return PiecewiseTrajectory(segments, self.time, time_scale=cmd.time_scale,
+                                       reversed=cmd.reversed)
+        except ValueError as exc:
+            logger.warning("emulated cf %d: trajectory %d: %s", self.index,
+                           cmd.trajectory_id, exc)
+            return None
 
     def _localization(self, ch: int, data: bytes) -> None:
         if ch == crtp.LOC_POSITION_CH:

@@ -167,7 +167,9 @@ HL_LAND = 2
 class HighLevelCommand:
     """A decoded high-level command; yaw in radians (as the firmware takes it)."""
 
-    kind: str                   # takeoff, land, go_to, stop, set_group_mask, unsupported
+    #: takeoff, land, go_to, stop, set_group_mask, start_trajectory,
+    #: define_trajectory or unsupported
+    kind: str
     group_mask: int = 0
     x: float = 0.0
     y: float = 0.0
@@ -178,6 +180,14 @@ class HighLevelCommand:
     relative: bool = False
     linear: bool = False
     command: int = 0
+    trajectory_id: int = 0      # start_trajectory / define_trajectory
+    time_scale: float = 1.0
+    reversed: bool = False
+    relative_yaw: bool = False
+    trajectory_type: int = 0    # 0 Poly4D, 1 compressed
+    location: int = 0           # 1: trajectory memory
+    offset: int = 0
+    n_pieces: int = 0
 
 
 def decode_high_level(data: bytes) -> HighLevelCommand:
@@ -206,6 +216,19 @@ def decode_high_level(data: bytes) -> HighLevelCommand:
         gm, rel, lin, x, y, z, yaw, dur = struct.unpack("<BBBfffff", b[1:24])
         return HighLevelCommand("go_to", group_mask=gm, relative=bool(rel), linear=bool(lin),
                                 x=x, y=y, z=z, yaw=yaw, duration=dur, command=c)
+    if c == HL_START_TRAJECTORY:
+        gm, rel, rev, tid, ts = struct.unpack("<BBBBf", b[1:9])
+        return HighLevelCommand("start_trajectory", group_mask=gm, relative=bool(rel),
+                                reversed=bool(rev), trajectory_id=tid, time_scale=ts, command=c)
+    if c == HL_START_TRAJECTORY_2:
+        gm, rel, rely, rev, tid, ts = struct.unpack("<BBBBBf", b[1:10])
+        return HighLevelCommand("start_trajectory", group_mask=gm, relative=bool(rel),
+                                relative_yaw=bool(rely), reversed=bool(rev),
+                                trajectory_id=tid, time_scale=ts, command=c)
+    if c == HL_DEFINE_TRAJECTORY:
+        tid, loc, ttype, off, n = struct.unpack("<BBBIB", b[1:9])
+        return HighLevelCommand("define_trajectory", trajectory_id=tid, location=loc,
+                                trajectory_type=ttype, offset=off, n_pieces=n, command=c)
     return HighLevelCommand("unsupported", group_mask=b[1] if len(b) > 1 else 0, command=c)
 
 
