@@ -35,7 +35,8 @@ import numpy as np
 
 from . import crtp
 from .crtp import Port
-from .memory import TYPE_TRAJ, MemorySubsystem, default_memories
+from .decks import DECK_PARAMS, DECKS
+from .memory import TYPE_TRAJ, MemorySubsystem, OneWireMemory, default_memories
 from .trajectory import PiecewiseTrajectory, parse_compressed, parse_poly4d
 
 __all__ = ["EmulatedCrazyflie", "LOG_VARIABLES", "PARAMETERS"]
@@ -98,9 +99,7 @@ PARAMETERS: List[Tuple[str, str, int, float]] = [
     ("supervisor", "tmblChckEn", P_UINT8, 1),
     ("ring", "effect", P_UINT8, 6),
     ("led", "bitmask", P_UINT8, 0),
-    ("deck", "bcFlow2", P_UINT8 | P_RO, 0),
-    ("deck", "bcLighthouse4", P_UINT8 | P_RO, 0),
-    ("deck", "bcLoco", P_UINT8 | P_RO, 0),
+    *[("deck", name, P_UINT8 | P_RO, 0) for name in DECK_PARAMS],
     ("firmware", "revision0", P_UINT32 | P_RO, 0),
 ]
 
@@ -180,10 +179,14 @@ class EmulatedCrazyflie:
 
     def __init__(self, index: int = 0, position: Sequence[float] = (0.0, 0.0, 0.0),
                  yaw: float = 0.0, *, protocol_version: int = crtp.PROTOCOL_VERSION,
-                 auto_arm: bool = True, responsive: bool = True,
+                 auto_arm: bool = True, responsive: bool = True, decks: Sequence[str] = (),
                  body_factory: Optional[Callable[[Sequence[float], float], Any]] = None) -> None:
         if not 4 <= protocol_version <= 12:
             raise ValueError("protocol_version must be in 4..12")
+        unknown = [d for d in decks if d not in DECKS]
+        if unknown:
+            raise ValueError(f"unknown deck {unknown[0]!r}")
+        self.decks: Tuple[str, ...] = tuple(decks)
         self.index = index
         self.protocol_version = protocol_version
         self.responsive = responsive
@@ -202,7 +205,8 @@ class EmulatedCrazyflie:
         self.priority = PRIORITY_DISABLE
         self.setpoint = _Setpoint("null", timestamp=-math.inf)
         self.plan: Optional[Any] = None   # _Plan or _TrajectoryPlan
-        self.memory = MemorySubsystem(default_memories())
+        self.memory = MemorySubsystem(default_memories(
+            [OneWireMemory(DECKS[d].pid, DECKS[d].board) for d in self.decks]))
         #: define_trajectory table: id -> (type, offset, n_pieces)
         self.trajectories: Dict[int, Tuple[int, int, int]] = {}
         self.hl_group_mask = 0
@@ -210,6 +214,10 @@ class EmulatedCrazyflie:
         self.decoded: List[Any] = []      # last decoded commands (bounded), for tests
         self.unknown_packets = 0
         self.params: Dict[str, float] = {f"{g}.{n}": d for g, n, _t, d in PARAMETERS}
+        for d in self.decks:
+            self.params[f"deck.{DECKS[d].param}"] = 1
+        self._ranging = any(DECKS[d].ranging for d in self.decks)
+        self._absolute = any(DECKS[d].absolute for d in self.decks)
         self._param_names = [f"{g}.{n}" for g, n, _t, _d in PARAMETERS]
         self._param_types = [t for _g, _n, t, _d in PARAMETERS]
         self._log_names = [f"{g}.{n}" for g, n, _t in LOG_VARIABLES]
@@ -423,7 +431,7 @@ class EmulatedCrazyflie:
         if name == "kalman.resetEstimation" and value:
             init = np.array([self.params["kalman.initialX"], self.params["kalman.initialY"],
                              self.params["kalman.initialZ"]])
-            self.bias = init - self.body.position
+            self._set_bias(init - self.body.position)
             self.params[name] = 0
         elif name == "stabilizer.stop" and value:
             self._shutdown()
@@ -476,6 +484,14 @@ class EmulatedCrazyflie:
         new.timestamp = self.time
         self.setpoint = new
         self.watchdog = "ok"
+
+    def _set_bias(self, bias: np.ndarray) -> None:
+        """New estimate - truth offset, as far as the fitted decks allow one."""
+        if self._absolute:
+            bias = np.zeros(3)         # an absolute positioning system sees the truth
+        elif self._ranging:
+            bias = np.array([bias[0], bias[1], 0.0])   # height from the ToF sensor
+        self.bias = bias
 
     def _estimate(self) -> np.ndarray:
         return self.body.position + self.bias
@@ -571,7 +587,7 @@ class EmulatedCrazyflie:
         self.extpos = pos
         self.extpos_time = self.time
         self.extpos_count += 1
-        self.bias = pos - self.body.position
+        self._set_bias(pos - self.body.position)
 
     def _set_armed(self, arm: bool) -> None:
         self.armed = arm
@@ -727,7 +743,8 @@ class EmulatedCrazyflie:
         if g == "supervisor":
             return float(self.supervisor_bits())
         if g == "range":
-            return max(0.0, float(b.position[2])) * 1000.0
+            # the downward ToF sensor of a flow / z-ranger deck (4 m range)
+            return min(max(0.0, float(b.position[2])), 4.0) * 1000.0 if self._ranging else 0.0
         return 0.0
 
     def _emit_logs(self) -> None:

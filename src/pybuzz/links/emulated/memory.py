@@ -13,17 +13,18 @@ Status 0 is success; a read or write outside a memory, or a write to a
 read-only one, answers ``EIO`` and no data.  The emulated Crazyflie has the
 memories a Crazyflie 2.x without expansion decks reports: the I2C
 configuration EEPROM, the high-level commander's trajectory memory and the
-deck-memory information block (listing no deck memories).  No 1-wire
-memories: cflib reads those at connect only when decks carry them.
+deck-memory information block (listing no deck memories); each fitted deck
+adds its 1-wire memory (:class:`OneWireMemory`), which cflib reads at connect.
 """
 from __future__ import annotations
 
 import errno
 import struct
+import zlib
 from typing import List, Optional, Sequence
 
 __all__ = [
-    "Memory", "RamMemory", "ConfigEeprom", "DeckMemoryInfo", "MemorySubsystem",
+    "Memory", "RamMemory", "ConfigEeprom", "DeckMemoryInfo", "OneWireMemory", "MemorySubsystem",
     "TYPE_I2C", "TYPE_TRAJ", "TYPE_DECK_MEMORY", "TRAJECTORY_MEMORY_SIZE",
     "default_memories",
 ]
@@ -126,9 +127,36 @@ class DeckMemoryInfo(Memory):
         return bytes(out)
 
 
-def default_memories() -> List[Memory]:
-    """The memories of a Crazyflie 2.x without decks, in id order."""
-    return [ConfigEeprom(), RamMemory(TRAJECTORY_MEMORY_SIZE, TYPE_TRAJ), DeckMemoryInfo()]
+class OneWireMemory(RamMemory):
+    """A deck's 1-wire EEPROM: header and board-name elements, each with a CRC.
+
+    Header: ``0xEB``, used pins (u32), vendor id, product id, then the low
+    byte of the CRC-32 of those 7 bytes.  Elements block: version 0, length,
+    (id, length, text) records (1 board name, 2 board revision), CRC byte.
+    """
+
+    SIZE = 112
+
+    def __init__(self, pid: int, name: str, revision: str = "A", vid: int = 0xBC,
+                 pins: int = 0) -> None:
+        super().__init__(self.SIZE, TYPE_1W)
+        self.writable = False
+        head = struct.pack("<BIBB", 0xEB, pins, vid, pid)
+        head += bytes([zlib.crc32(head) & 0xFF])
+        elems = b""
+        for eid, text in ((1, name), (2, revision)):
+            raw = text.encode("latin-1")
+            elems += bytes([eid, len(raw)]) + raw
+        block = bytes([0, len(elems)]) + elems
+        block += bytes([zlib.crc32(block) & 0xFF])
+        image = head + block
+        self.data[:len(image)] = image
+
+
+def default_memories(one_wire: Sequence[OneWireMemory] = ()) -> List[Memory]:
+    """The memories of a Crazyflie 2.x (plus the decks' 1-wire ones), in id order."""
+    return [ConfigEeprom(), *one_wire, RamMemory(TRAJECTORY_MEMORY_SIZE, TYPE_TRAJ),
+            DeckMemoryInfo()]
 
 
 class MemorySubsystem:
