@@ -137,6 +137,13 @@ def test_set_position_target_frames_and_params() -> None:
                     names.add(pv.param_id)
                     assert pv.param_count == len(cop.params)
             assert names == set(cop.params)
+            # MAVLink-FTP (MAVProxy tries it for parameters first) is refused at once
+            req = bytearray(251)
+            req[0], req[2], req[3] = 5, 1, 4            # seq 5, session 1, OpenFileRO
+            gcs.m.mav.file_transfer_protocol_send(0, 1, 1, list(req))
+            nak = gcs.recv("FILE_TRANSFER_PROTOCOL", 2.0)
+            assert nak is not None and list(nak.payload[:6]) == [6, 0, 1, 129, 1, 4]
+            assert nak.payload[12] == 10                  # FileNotFound
             assert gcs.command(ml.MAV_CMD_DO_SET_MODE, 1, 4) == ml.MAV_RESULT_ACCEPTED
             assert gcs.command(ml.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ml.MAV_RESULT_ACCEPTED
             assert gcs.command(ml.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 1.5) == \

@@ -27,7 +27,8 @@ in GUIDED; a guided "fly to" ``MISSION_ITEM(_INT)`` with ``current=2``;
 ``MISSION_REQUEST_LIST`` (answered with an empty mission -- flight is
 mission-free); ``REQUEST_DATA_STREAM``; ``PARAM_REQUEST_LIST`` /
 ``PARAM_REQUEST_READ`` / ``PARAM_SET``; ``VISION_POSITION_ESTIMATE``
-(counted).
+(counted); MAVLink-FTP requests are refused (``NAK``, file not found), so
+ground stations read parameters with the parameter protocol.
 
 Rules follow ArduCopter: take-off needs GUIDED and armed; position targets are
 obeyed in GUIDED only; LAND descends and disarms on the ground; RTL climbs to
@@ -251,7 +252,10 @@ class EmulatedCopter:
                        | ml.MAV_SYS_STATUS_SENSOR_3D_MAG | ml.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                        | ml.MAV_SYS_STATUS_SENSOR_GPS | ml.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                        | ml.MAV_SYS_STATUS_SENSOR_BATTERY)
-            self._send("sys_status", sensors, sensors, sensors, 200, 12600,
+            # the fence bit is healthy (not breached) though no fence is fitted, as
+            # ArduPilot reports it; ground stations announce a breach otherwise
+            health = sensors | ml.MAV_SYS_STATUS_GEOFENCE
+            self._send("sys_status", sensors, sensors, health, 200, 12600,
                        1000 if self.armed else 0, 95, 0, 0, 0, 0, 0, 0)
             self._send("gps_raw_int", int(time.time() * 1e6), 3, *self._global_int()[:3],
                        80, 120, int(math.hypot(*self.velocity[:2]) * 100), 65535, 12)
@@ -328,6 +332,25 @@ class EmulatedCopter:
                     self._param_value(name)
             elif t == "REQUEST_DATA_STREAM":
                 pass                        # telemetry streams are always on
+            elif t == "FILE_TRANSFER_PROTOCOL":
+                self._ftp_nak(msg)
+
+    def _ftp_nak(self, msg: Any) -> None:
+        """Refuse every MAVLink-FTP request (no files here), so a ground station
+        falls back to the parameter protocol at once instead of timing out."""
+        req = bytes(msg.payload)
+        if len(req) < 12:
+            return
+        seq = (req[0] | (req[1] << 8)) + 1
+        nak = bytearray(251)
+        nak[0:2] = (seq & 0xFFFF).to_bytes(2, "little")
+        nak[2] = req[2]                     # session
+        nak[3] = 129                        # NAK
+        nak[4] = 1                          # one data byte: the error
+        nak[5] = req[3]                     # the refused opcode
+        nak[12] = 10                        # FileNotFound
+        self._send("file_transfer_protocol", 0, msg.get_srcSystem(), msg.get_srcComponent(),
+                   list(nak))
 
     @staticmethod
     def _param_name(raw: Any) -> str:
