@@ -32,6 +32,8 @@ def test_emulate_subcommand_serves_cflib() -> None:
         with CrazyflieLink(f"udp://127.0.0.1:{port + 1}", light=False) as link:
             assert wait_for(lambda: abs(link.state.position[0] - 0.5) < 1e-6, 1.0)
             assert link.get_param("stabilizer.estimator") == "2"
+            assert link.get_param("deck.bcFlow2") == "1"           # the default deck
+            assert link.get_param("deck.bcLighthouse4") == "0"
     finally:
         stop.set()
         th.join(3.0)

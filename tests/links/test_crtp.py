@@ -119,3 +119,22 @@ class _LocCf:
 
     def send_packet(self, pk, *a, **k) -> None:
         self._cap.send_packet(pk)
+
+
+@pytest.mark.parametrize("version", [9, 12])
+def test_cflib_trajectory_commands_decode(version: int) -> None:
+    pytest.importorskip("cflib")
+    from cflib.crazyflie.high_level_commander import HighLevelCommander
+    cap = _Capture(version)
+    hl = HighLevelCommander(cap)
+    hl.define_trajectory(3, 264, 7)
+    hl.define_trajectory(4, 0, 2, type=HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED)
+    hl.start_trajectory(3, 2.0, relative_position=True, reversed=True, group_mask=2)
+    d1, d2, st = [crtp.decode_high_level(d) for _h, d in cap.packets]
+    assert (d1.kind, d1.trajectory_id, d1.location, d1.trajectory_type, d1.offset,
+            d1.n_pieces) == ("define_trajectory", 3, 1, 0, 264, 7)
+    assert (d2.trajectory_id, d2.trajectory_type, d2.n_pieces) == (4, 1, 2)
+    assert (st.kind, st.trajectory_id, st.time_scale, st.relative, st.reversed,
+            st.group_mask, st.relative_yaw) == ("start_trajectory", 3, 2.0, True, True, 2, False)
+    assert st.command == (crtp.HL_START_TRAJECTORY_2 if version >= 10 else
+                          crtp.HL_START_TRAJECTORY)
