@@ -99,12 +99,18 @@ def test_emulate_mavlink_serves_two_copters_and_reconnects() -> None:
     with served(["mavlink", "--count", "2", "--port", str(port), "--spacing", "3"], 2) as lines:
         assert lines == [f"copter 0: udpout:127.0.0.1:{port} (system id 1)",
                          f"copter 1: udpout:127.0.0.1:{port + 1} (system id 2)"]
-        # copter 1 starts 3 m east of the home; each copter has its own home
+        # copter 1 starts 3 m east of copter 0's home, in the same local frame,
+        # and has its own home where it starts
         _lat1, lon1, _ = ned_to_global(DEFAULT_HOME, (0.0, 3.0, 0.0))
         gcs = Gcs(f"udpout:127.0.0.1:{port + 1}")
         try:
             home = gcs.recv("HOME_POSITION", 7.0)
             assert home is not None and abs(home.longitude / 1e7 - lon1) < 1e-6
+            assert (home.x, home.y, home.z) == (0.0, 3.0, 0.0)
+            origin = gcs.recv("GPS_GLOBAL_ORIGIN", 2.0)
+            assert origin is not None and origin.longitude == round(DEFAULT_HOME[1] * 1e7)
+            lp = gcs.recv("LOCAL_POSITION_NED", 2.0)
+            assert lp is not None and (lp.x, lp.y, lp.z) == (0.0, 3.0, 0.0)
             gcs.m.mav.mission_request_list_send(2, 1)
             count = gcs.recv("MISSION_COUNT", 2.0)
             assert count is not None and count.count == 0
@@ -155,7 +161,7 @@ def test_set_position_target_frames_and_params() -> None:
                 0, 0, 0, 0, 0, 0, 0, 0)
             assert gcs.recv("LOCAL_POSITION_NED", 4.0, lambda p: abs(p.x - 1.0) < 0.05)
             # global target, relative altitude 3 m, 2 m east of home
-            lat, lon, _ = ned_to_global(cop.home, (0.0, 2.0, 0.0))
+            lat, lon, _ = ned_to_global(cop.origin, (0.0, 2.0, 0.0))
             gcs.m.mav.set_position_target_global_int_send(
                 0, 1, 1, ml.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
                 int(lat * 1e7), int(lon * 1e7), 3.0, 0, 0, 0, 0, 0, 0, 0, 0)

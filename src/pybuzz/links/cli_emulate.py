@@ -173,7 +173,7 @@ def _run_mavlink(args: argparse.Namespace, port: int, stop: Optional[threading.E
     copters: List[Any] = []
     try:
         for k in range(args.count):
-            copters.append(EmulatedCopter(port + k, system_id=sysid + k, home=home,
+            copters.append(EmulatedCopter(port + k, system_id=sysid + k, origin=home,
                                           start_east=k * args.spacing, outputs=outs))
     except OSError as exc:
         for c in copters:

@@ -34,9 +34,12 @@ Rules follow ArduCopter: take-off needs GUIDED and armed; position targets are
 obeyed in GUIDED only; LAND descends and disarms on the ground; RTL climbs to
 ``RTL_ALT`` (cm), flies home and lands.  Dynamics: velocity follows the
 commanded velocity with a first-order lag, speed capped (a kinematic
-multicopter).  Each copter keeps its own home: copter ``k`` of
-``pybuzz emulate mavlink`` starts ``k * spacing`` metres east of the given
-home, like several simulator instances started side by side.
+multicopter).  Frames: ``origin`` (latitude, longitude, altitude) is the
+local NED origin (``GPS_GLOBAL_ORIGIN``); the copter starts ``start_east``
+metres east of it and its home is where it starts.  The copters of
+``pybuzz emulate mavlink`` share copter 0's origin, so their
+``LOCAL_POSITION_NED`` are in one frame (copter ``k`` starts at
+``(0, k * spacing, 0)``), and each has its own ``HOME_POSITION``.
 
 pymavlink is imported when an :class:`EmulatedCopter` is created.
 """
@@ -107,15 +110,16 @@ def global_to_ned(home: Sequence[float], lat: float, lon: float, alt: float) -> 
 class EmulatedCopter:
     """A copter at ``udpin:127.0.0.1:port`` (``port=0`` picks a free port).
 
-    Attributes (NED from the copter's home, as on board): ``position``,
+    Attributes (NED from the local origin, as on board): ``position``,
     ``velocity``, ``yaw``; ``armed``, ``mode``; ``received`` counts messages
-    by type; ``home`` is (lat, lon, alt) of the local origin.
+    by type; ``origin`` and ``home`` are (lat, lon, alt), ``home_local`` the
+    home's NED position.
     """
 
     def __init__(self, port: int = 0, *, system_id: int = 1, host: str = "127.0.0.1",
                  dt: float = 0.02, telemetry_rate: float = 20.0, max_speed: float = 3.0,
                  climb_rate: float = 1.5, responsive: bool = True,
-                 home: Sequence[float] = DEFAULT_HOME, start_east: float = 0.0,
+                 origin: Sequence[float] = DEFAULT_HOME, start_east: float = 0.0,
                  outputs: Sequence[str] = (), client_timeout: float = 5.0) -> None:
         from pymavlink import mavutil
         if not host.startswith("127.") and host != "localhost":
@@ -142,9 +146,11 @@ class EmulatedCopter:
         self.max_speed = max_speed
         self.climb_rate = climb_rate
         self.responsive = responsive
-        lat, lon, alt = ned_to_global(tuple(home), (0.0, float(start_east), 0.0))
-        self.home: Tuple[float, float, float] = (lat, lon, float(home[2]))
-        self.position = np.zeros(3)
+        self.origin: Tuple[float, float, float] = (float(origin[0]), float(origin[1]),
+                                                   float(origin[2]))
+        self.home_local = np.array([0.0, float(start_east), 0.0])
+        self.home: Tuple[float, float, float] = ned_to_global(self.origin, self.home_local)
+        self.position = self.home_local.copy()
         self.velocity = np.zeros(3)
         self.yaw = 0.0
         self.armed = False
@@ -257,7 +263,7 @@ class EmulatedCopter:
             health = sensors | ml.MAV_SYS_STATUS_GEOFENCE
             self._send("sys_status", sensors, sensors, health, 200, 12600,
                        1000 if self.armed else 0, 95, 0, 0, 0, 0, 0, 0)
-            self._send("gps_raw_int", int(time.time() * 1e6), 3, *self._global_int()[:3],
+            self._send("gps_raw_int", int(time.time() * 1e6), 3, *self._global_int(),
                        80, 120, int(math.hypot(*self.velocity[:2]) * 100), 65535, 12)
         if self.time >= self._next_home:
             self._next_home = self.time + 5.0
@@ -268,27 +274,29 @@ class EmulatedCopter:
             ms = self._ms()
             lat, lon, alt = self._global_int()
             hdg = int(math.degrees(self.yaw) % 360 * 100)
-            self._send("global_position_int", ms, lat, lon, alt, int(-p[2] * 1000),
+            self._send("global_position_int", ms, lat, lon, alt,
+                       int((self.home_local[2] - p[2]) * 1000),
                        int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), hdg)
             self._send("local_position_ned", ms, p[0], p[1], p[2], v[0], v[1], v[2])
             self._send("attitude", ms, 0.0, 0.0, self.yaw, 0.0, 0.0, 0.0)
             self._send("vfr_hud", float(math.hypot(*v[:2])), float(math.hypot(*v[:2])),
                        int(math.degrees(self.yaw) % 360), 50 if self.armed else 0,
-                       float(self.home[2] - p[2]), float(-v[2]))
+                       float(self.origin[2] - p[2]), float(-v[2]))
             landed = (ml.MAV_LANDED_STATE_ON_GROUND if self.landed else
                       ml.MAV_LANDED_STATE_IN_AIR)
             self._send("extended_sys_state", ml.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _global_int(self) -> Tuple[int, int, int]:
-        lat, lon, alt = ned_to_global(self.home, self.position)
+        lat, lon, alt = ned_to_global(self.origin, self.position)
         return int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))
 
     def _home_position(self) -> None:
-        lat, lon, alt = self.home
-        ilat, ilon, ialt = int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000))
-        self._send("home_position", ilat, ilon, ialt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                   0.0, 0.0, 0.0)
-        self._send("gps_global_origin", ilat, ilon, ialt)
+        def e7(pos: Sequence[float]) -> Tuple[int, int, int]:
+            return int(round(pos[0] * 1e7)), int(round(pos[1] * 1e7)), int(round(pos[2] * 1000))
+        h = self.home_local
+        self._send("home_position", *e7(self.home), float(h[0]), float(h[1]), float(h[2]),
+                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        self._send("gps_global_origin", *e7(self.origin))
 
     def _ack(self, command: int, result: int) -> None:
         self._send("command_ack", command, result)
@@ -420,7 +428,7 @@ class EmulatedCopter:
     def _global_point(self, lat: float, lon: float, alt: float, frame: int) -> np.ndarray:
         """NED point of a global position; relative frames measure alt from home."""
         absolute = alt if frame not in _RELATIVE_FRAMES else self.home[2] + alt
-        return global_to_ned(self.home, lat, lon, absolute)
+        return global_to_ned(self.origin, lat, lon, absolute)
 
     def _mission_item(self, msg: Any, is_int: bool) -> None:
         """A guided-mode "fly to" (``current == 2``); real missions are not supported."""
@@ -582,7 +590,7 @@ class EmulatedCopter:
             return 1.2 * (np.array([self.position[0], self.position[1], target_z])
                           - self.position)
         if self._rtl_stage == "return":
-            goal = np.array([0.0, 0.0, self.position[2]])
+            goal = np.array([self.home_local[0], self.home_local[1], self.position[2]])
             if float(np.linalg.norm(goal - self.position)) < 0.2:
                 self._rtl_stage = "land"
             return 1.2 * (goal - self.position)
