@@ -82,6 +82,9 @@ def test_deck_estimator_effects() -> None:
     assert v._log_value(v._log_names.index("range.zrange")) == pytest.approx(700.0)
     bare = EmulatedCrazyflie(0, position=(0, 0, 0.7))
     assert bare._log_value(bare._log_names.index("range.zrange")) == 0.0
+    assert bare._log_value(bare._log_names.index("range.front")) == 0.0
+    mr = EmulatedCrazyflie(0, decks=("multiranger",))
+    assert mr._log_value(mr._log_names.index("range.front")) == 8190.0
     with pytest.raises(ValueError, match="unknown deck 'flow3'"):
         EmulatedCrazyflie(0, decks=("flow3",))
 
@@ -157,3 +160,20 @@ def test_four_vehicle_swarm_in_parallel() -> None:
         assert reached == {uri: True for uri in uris}
         for k, uri in enumerate(uris):
             assert abs(positions[uri].z) < 0.05 and abs(positions[uri].x - 0.5 * k - 0.1 * k) < 0.06
+
+
+def test_cflib_multiranger_helper_sees_nothing() -> None:
+    from cflib.utils.multiranger import Multiranger
+    from pybuzz.links.emulated import EmulatedCrazyflie, EmulatorRunner, driver
+    init_cflib()
+    v = EmulatedCrazyflie(160, decks=("flow2", "multiranger"), position=(0, 0, 0))
+    driver.attach(v)
+    try:
+        with EmulatorRunner([v]):
+            with SyncCrazyflie("emu://160", cf=Crazyflie(rw_cache=None)) as scf:
+                with Multiranger(scf) as mr:
+                    assert wait_for(lambda: mr.down is not None, 2.0)
+                    assert (mr.front, mr.back, mr.left, mr.right, mr.up) == (None,) * 5
+                    assert mr.down == 0.0
+    finally:
+        driver.detach(160)

@@ -82,7 +82,14 @@ LOG_VARIABLES: List[Tuple[str, str, int]] = [
     ("pm", "vbat", LOG_FLOAT), ("pm", "state", LOG_INT8),
     ("supervisor", "info", LOG_UINT16),
     ("range", "zrange", LOG_UINT16),
+    ("range", "front", LOG_UINT16), ("range", "back", LOG_UINT16),
+    ("range", "left", LOG_UINT16), ("range", "right", LOG_UINT16),
+    ("range", "up", LOG_UINT16),
 ]
+
+#: what a multiranger sensor reads with nothing in range (mm); cflib's
+#: Multiranger helper reports readings of 8000 mm and more as "nothing seen"
+RANGE_NOTHING_SEEN = 8190
 
 #: parameter TOC: (group, name, type, default)
 PARAMETERS: List[Tuple[str, str, int, float]] = [
@@ -217,6 +224,7 @@ class EmulatedCrazyflie:
         for d in self.decks:
             self.params[f"deck.{DECKS[d].param}"] = 1
         self._ranging = any(DECKS[d].ranging for d in self.decks)
+        self._multiranger = "multiranger" in self.decks
         self._absolute = any(DECKS[d].absolute for d in self.decks)
         self._param_names = [f"{g}.{n}" for g, n, _t, _d in PARAMETERS]
         self._param_types = [t for _g, _n, t, _d in PARAMETERS]
@@ -743,6 +751,8 @@ class EmulatedCrazyflie:
         if g == "supervisor":
             return float(self.supervisor_bits())
         if g == "range":
+            if n != "zrange":       # the emulated world has no walls or ceiling
+                return float(RANGE_NOTHING_SEEN) if self._multiranger else 0.0
             # the downward ToF sensor of a flow / z-ranger deck (4 m range)
             return min(max(0.0, float(b.position[2])), 4.0) * 1000.0 if self._ranging else 0.0
         return 0.0

@@ -15,7 +15,9 @@ Estimator effects (what matters to scripts, not the sensor physics):
 * ``zranger2``: the height from the time-of-flight sensor only;
 * ``lighthouse4``/``locodeck``: an absolute position system -- the estimate is
   the vehicle's true position, whatever the initial-position parameters say;
-* the others (``multiranger``, ``ledring``, ``ai``) only set their parameter.
+* ``multiranger``: ``range.front/back/left/right/up`` read 8190 mm (nothing
+  in range: the emulated world has no walls);
+* the others (``ledring``, ``ai``) only set their parameter.
 
 Without a deck the estimate is ideal too (the truth shifted by the initial
 position / external position fed to it), since the emulator has no drift.
