@@ -88,7 +88,8 @@ _RELATIVE_FRAMES = (_FRAME_GLOBAL_RELATIVE_ALT, _FRAME_GLOBAL_RELATIVE_ALT_INT,
                     _FRAME_GLOBAL_TERRAIN_ALT, _FRAME_GLOBAL_TERRAIN_ALT_INT)
 
 
-def ned_to_global(home: Sequence[float], ned: Sequence[float]) -> Tuple[float, float, float]:
+def ned_to_global(home: Sequence[float],
+                  ned: "Sequence[float] | np.ndarray") -> Tuple[float, float, float]:
     """Latitude, longitude (degrees) and altitude (m) of a NED offset from ``home``.
 
     A flat-earth approximation, accurate to centimetres over a few kilometres.
