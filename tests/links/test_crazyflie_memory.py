@@ -210,3 +210,35 @@ def test_upload_figure8_and_fly_it_relative_reversed_and_slowed(emu_swarm) -> No
         hl.start_trajectory(7, 1.0)
         time.sleep(0.2)
         assert v.plan is None and not v.motors_on
+
+
+@pytest.mark.slow
+def test_compressed_trajectory_through_cflib(emu_swarm) -> None:
+    pytest.importorskip("cflib")
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.high_level_commander import HighLevelCommander
+    from cflib.crazyflie.mem import CompressedSegment, CompressedStart, MemoryElement
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+    v = emu_swarm[1]                                  # starts at (0.5, 0, 0)
+    with SyncCrazyflie("emu://101", cf=Crazyflie(rw_cache=None)) as scf:
+        traj = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
+        traj.trajectory = [CompressedStart(0.5, 0.0, 0.5, 0.0),
+                           CompressedSegment(1.5, [1.0], [], [], []),           # line to x = 1
+                           CompressedSegment(1.5, [1.0, 0.5, 0.5], [0.0, 0.5, 0.5], [], [])]
+        assert traj.write_data_sync()
+        hl = scf.cf.high_level_commander
+        hl.define_trajectory(2, 0, len(traj.trajectory),
+                             type=HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED)
+        hl.takeoff(0.5, 1.0)
+        assert wait_for(lambda: near(v.position, (0.5, 0, 0.5), 0.05), 2.5)
+        hl.start_trajectory(2, 2.0)                   # time-scaled: refused
+        time.sleep(0.2)
+        assert v.plan.kind == "takeoff"
+        hl.start_trajectory(2, 1.0)
+        assert wait_for(lambda: v.plan.kind == "trajectory", 1.0)
+        tr = v.plan.trajectory
+        assert tr.duration == pytest.approx(3.0)
+        assert near(tr.sample(tr.t_begin + 1.5)[0], (1.0, 0.0, 0.5), 2e-3)
+        assert wait_for(lambda: near(v.position, (0.5, 0.5, 0.5), 0.06), 4.5)
+        hl.land(0.0, 1.0)
+        assert wait_for(lambda: v.position[2] < 0.02, 2.5)
