@@ -216,3 +216,21 @@ def test_usage_errors_are_one_line(argv, message, capsys) -> None:
     assert main(["emulate", *argv]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err == f"pybuzz emulate: {message}\n"
+
+
+@pytest.mark.parametrize("vehicle, message", [
+    ("crazyflie", "cannot bind UDP ports {p}..{p}: Address already in use"),
+    ("mavlink", "cannot bind UDP port {p}: Address already in use"),
+])
+def test_busy_port_is_one_line_exit_1(vehicle: str, message: str, capsys) -> None:
+    import socket
+    from pybuzz.cli import main
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    p = busy.getsockname()[1]
+    try:
+        assert main(["emulate", vehicle, "--port", str(p)]) == 1
+    finally:
+        busy.close()
+    out, err = capsys.readouterr()
+    assert out == "" and err == f"pybuzz emulate: {message.format(p=p)}\n"
