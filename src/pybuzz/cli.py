@@ -7,7 +7,8 @@ Sub-commands (more are added by registering a function in :data:`COMMANDS`)::
     pybuzz disasm flock.bo|flock.bzz [-I DIR]...         listing with source positions
     pybuzz swarm SCRIPT --robots N ...                   N emulated robots on a CommHub
     pybuzz fly SCRIPT --uris URI ...                     Crazyflies / MAVLink vehicles
-    pybuzz emulate crazyflie --count N                   emulated Crazyflies on loopback UDP
+    pybuzz emulate crazyflie --count N [--deck D]        emulated Crazyflies for cflib (UDP)
+    pybuzz emulate mavlink --count N                     emulated copters for MAVProxy/QGC
     pybuzz experiment fabric [--out DIR]                 the fabric-transport study, emulated
     pybuzz sweep FILE.toml [--out DIR] | --report DIR    parameter sweeps on Dask
 
