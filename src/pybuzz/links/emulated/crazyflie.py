@@ -2,11 +2,18 @@
 
 :class:`EmulatedCrazyflie` answers exactly the packets that unmodified cflib
 sends to connect (link-control source, platform protocol version, log and
-parameter TOCs, memory count, parameter values), decodes its commands
-(generic commander incl. legacy encodings, legacy RPYT, notify-setpoint-stop,
-high-level commander, external position/pose, parameter writes incl.
-set-by-name, supervisor arming) and streams log blocks with the firmware's
-variable names (``stateEstimate.x`` ...).
+parameter TOCs, the memory TOC and the decks' 1-wire memories, parameter
+values), decodes its commands (generic commander incl. legacy encodings,
+legacy RPYT, notify-setpoint-stop, high-level commander incl. uploaded
+trajectories, external position/pose, parameter writes incl. set-by-name,
+supervisor arming) and streams log blocks with the firmware's variable names
+(``stateEstimate.x`` ...).
+
+Memories (:mod:`.memory`): configuration EEPROM, trajectory memory (4 KiB,
+what ``TrajectoryMemory.write_data`` fills), deck-memory block.
+``define_trajectory`` / ``start_trajectory`` fly the Poly4D or compressed
+pieces found there (:mod:`.trajectory`).  ``decks`` (:mod:`.decks`) sets the
+``deck.*`` parameters and how the position estimate behaves.
 
 Commander model (as in the firmware's commander.c): CRTP setpoints have
 priority 2, the high-level commander 1; a source may only replace a setpoint
