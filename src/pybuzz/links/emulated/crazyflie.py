@@ -2,11 +2,18 @@
 
 :class:`EmulatedCrazyflie` answers exactly the packets that unmodified cflib
 sends to connect (link-control source, platform protocol version, log and
-parameter TOCs, memory count, parameter values), decodes its commands
-(generic commander incl. legacy encodings, legacy RPYT, notify-setpoint-stop,
-high-level commander, external position/pose, parameter writes incl.
-set-by-name, supervisor arming) and streams log blocks with the firmware's
-variable names (``stateEstimate.x`` ...).
+parameter TOCs, the memory TOC and the decks' 1-wire memories, parameter
+values), decodes its commands (generic commander incl. legacy encodings,
+legacy RPYT, notify-setpoint-stop, high-level commander incl. uploaded
+trajectories, external position/pose, parameter writes incl. set-by-name,
+supervisor arming) and streams log blocks with the firmware's variable names
+(``stateEstimate.x`` ...).
+
+Memories (:mod:`.memory`): configuration EEPROM, trajectory memory (4 KiB,
+what ``TrajectoryMemory.write_data`` fills), deck-memory block.
+``define_trajectory`` / ``start_trajectory`` fly the Poly4D or compressed
+pieces found there (:mod:`.trajectory`).  ``decks`` (:mod:`.decks`) sets the
+``deck.*`` parameters and how the position estimate behaves.
 
 Commander model (as in the firmware's commander.c): CRTP setpoints have
 priority 2, the high-level commander 1; a source may only replace a setpoint
@@ -35,10 +42,18 @@ import numpy as np
 
 from . import crtp
 from .crtp import Port
+from .decks import DECK_PARAMS, DECKS
+from .memory import TYPE_TRAJ, MemorySubsystem, OneWireMemory, default_memories
+from .trajectory import PiecewiseTrajectory, parse_compressed, parse_poly4d
 
 __all__ = ["EmulatedCrazyflie", "LOG_VARIABLES", "PARAMETERS"]
 
 logger = logging.getLogger(__name__)
+
+#: trajectory definitions the high-level commander holds (ids 0..9)
+NUM_TRAJECTORY_DEFINITIONS = 10
+TRAJECTORY_LOCATION_MEM = 1
+TRAJECTORY_TYPE_POLY4D = 0
 
 PRIORITY_DISABLE = 0
 PRIORITY_HIGHLEVEL = 1
@@ -74,7 +89,14 @@ LOG_VARIABLES: List[Tuple[str, str, int]] = [
     ("pm", "vbat", LOG_FLOAT), ("pm", "state", LOG_INT8),
     ("supervisor", "info", LOG_UINT16),
     ("range", "zrange", LOG_UINT16),
+    ("range", "front", LOG_UINT16), ("range", "back", LOG_UINT16),
+    ("range", "left", LOG_UINT16), ("range", "right", LOG_UINT16),
+    ("range", "up", LOG_UINT16),
 ]
+
+#: what a multiranger sensor reads with nothing in range (mm); cflib's
+#: Multiranger helper reports readings of 8000 mm and more as "nothing seen"
+RANGE_NOTHING_SEEN = 8190
 
 #: parameter TOC: (group, name, type, default)
 PARAMETERS: List[Tuple[str, str, int, float]] = [
@@ -91,9 +113,7 @@ PARAMETERS: List[Tuple[str, str, int, float]] = [
     ("supervisor", "tmblChckEn", P_UINT8, 1),
     ("ring", "effect", P_UINT8, 6),
     ("led", "bitmask", P_UINT8, 0),
-    ("deck", "bcFlow2", P_UINT8 | P_RO, 0),
-    ("deck", "bcLighthouse4", P_UINT8 | P_RO, 0),
-    ("deck", "bcLoco", P_UINT8 | P_RO, 0),
+    *[("deck", name, P_UINT8 | P_RO, 0) for name in DECK_PARAMS],
     ("firmware", "revision0", P_UINT32 | P_RO, 0),
 ]
 
@@ -134,6 +154,17 @@ class _Plan:
 
 
 @dataclass
+class _TrajectoryPlan:
+    """A high-level commander plan that follows an uploaded trajectory."""
+
+    trajectory: PiecewiseTrajectory
+    kind: str = "trajectory"
+
+    def sample(self, t: float) -> Tuple[np.ndarray, np.ndarray, float, bool]:
+        return self.trajectory.sample(t)
+
+
+@dataclass
 class _Setpoint:
     kind: str                      # position, velocity, hover, level, null, stop, trajectory
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -162,10 +193,14 @@ class EmulatedCrazyflie:
 
     def __init__(self, index: int = 0, position: Sequence[float] = (0.0, 0.0, 0.0),
                  yaw: float = 0.0, *, protocol_version: int = crtp.PROTOCOL_VERSION,
-                 auto_arm: bool = True, responsive: bool = True,
+                 auto_arm: bool = True, responsive: bool = True, decks: Sequence[str] = (),
                  body_factory: Optional[Callable[[Sequence[float], float], Any]] = None) -> None:
         if not 4 <= protocol_version <= 12:
             raise ValueError("protocol_version must be in 4..12")
+        unknown = [d for d in decks if d not in DECKS]
+        if unknown:
+            raise ValueError(f"unknown deck {unknown[0]!r}")
+        self.decks: Tuple[str, ...] = tuple(decks)
         self.index = index
         self.protocol_version = protocol_version
         self.responsive = responsive
@@ -183,12 +218,21 @@ class EmulatedCrazyflie:
         self.extpos_count = 0
         self.priority = PRIORITY_DISABLE
         self.setpoint = _Setpoint("null", timestamp=-math.inf)
-        self.plan: Optional[_Plan] = None
+        self.plan: Optional[Any] = None   # _Plan or _TrajectoryPlan
+        self.memory = MemorySubsystem(default_memories(
+            [OneWireMemory(DECKS[d].pid, DECKS[d].board) for d in self.decks]))
+        #: define_trajectory table: id -> (type, offset, n_pieces)
+        self.trajectories: Dict[int, Tuple[int, int, int]] = {}
         self.hl_group_mask = 0
         self.watchdog = "ok"              # ok | level | shutdown
         self.decoded: List[Any] = []      # last decoded commands (bounded), for tests
         self.unknown_packets = 0
         self.params: Dict[str, float] = {f"{g}.{n}": d for g, n, _t, d in PARAMETERS}
+        for d in self.decks:
+            self.params[f"deck.{DECKS[d].param}"] = 1
+        self._ranging = any(DECKS[d].ranging for d in self.decks)
+        self._multiranger = "multiranger" in self.decks
+        self._absolute = any(DECKS[d].absolute for d in self.decks)
         self._param_names = [f"{g}.{n}" for g, n, _t, _d in PARAMETERS]
         self._param_types = [t for _g, _n, t, _d in PARAMETERS]
         self._log_names = [f"{g}.{n}" for g, n, _t in LOG_VARIABLES]
@@ -344,8 +388,14 @@ class EmulatedCrazyflie:
         self._send(Port.LOGGING, 1, bytes([cmd, bid, err]))
 
     def _mem(self, ch: int, data: bytes) -> None:
-        if ch == 0 and data and data[0] == 1:          # number of memories: none
-            self._send(Port.MEM, 0, bytes([1, 0]))
+        reply = self.memory.handle(ch, data)
+        if reply is not None:
+            self._send(Port.MEM, ch, reply)
+
+    @property
+    def trajectory_memory(self) -> bytearray:
+        """The bytes of the trajectory memory (what cflib's TrajectoryMemory writes)."""
+        return self.memory.of_type(TYPE_TRAJ)[0].data  # type: ignore[attr-defined, no-any-return]
 
     # -- parameters --------------------------------------------------------------
     def _param_bytes(self, i: int) -> bytes:
@@ -396,7 +446,7 @@ class EmulatedCrazyflie:
         if name == "kalman.resetEstimation" and value:
             init = np.array([self.params["kalman.initialX"], self.params["kalman.initialY"],
                              self.params["kalman.initialZ"]])
-            self.bias = init - self.body.position
+            self._set_bias(init - self.body.position)
             self.params[name] = 0
         elif name == "stabilizer.stop" and value:
             self._shutdown()
@@ -450,6 +500,14 @@ class EmulatedCrazyflie:
         self.setpoint = new
         self.watchdog = "ok"
 
+    def _set_bias(self, bias: np.ndarray) -> None:
+        """New estimate - truth offset, as far as the fitted decks allow one."""
+        if self._absolute:
+            bias = np.zeros(3)         # an absolute positioning system sees the truth
+        elif self._ranging:
+            bias = np.array([bias[0], bias[1], 0.0])   # height from the ToF sensor
+        self.bias = bias
+
     def _estimate(self) -> np.ndarray:
         return self.body.position + self.bias
 
@@ -457,6 +515,9 @@ class EmulatedCrazyflie:
         self._record(cmd)
         if cmd.kind == "set_group_mask":
             self.hl_group_mask = cmd.group_mask
+            return
+        if cmd.kind == "define_trajectory":
+            self._define_trajectory(cmd)
             return
         if cmd.group_mask and not (cmd.group_mask & self.hl_group_mask):
             return
@@ -484,6 +545,47 @@ class EmulatedCrazyflie:
                 goal = goal + cur_pos
                 yaw1 = cur_yaw + cmd.yaw
             self.plan = _Plan("go_to", self.time, cmd.duration, cur_pos, goal, cur_yaw, yaw1)
+        elif cmd.kind == "start_trajectory":
+            traj = self._trajectory(cmd)
+            if traj is not None:
+                if cmd.relative:
+                    traj.make_relative(cur_pos, cur_yaw, cmd.relative_yaw)
+                self.plan = _TrajectoryPlan(traj)
+
+    def _define_trajectory(self, cmd: crtp.HighLevelCommand) -> None:
+        if cmd.trajectory_id >= NUM_TRAJECTORY_DEFINITIONS:
+            logger.warning("emulated cf %d: trajectory id %d out of range", self.index,
+                           cmd.trajectory_id)
+        elif cmd.location != TRAJECTORY_LOCATION_MEM:
+            logger.warning("emulated cf %d: trajectory location %d not supported", self.index,
+                           cmd.location)
+        else:
+            self.trajectories[cmd.trajectory_id] = (cmd.trajectory_type, cmd.offset,
+                                                    cmd.n_pieces)
+
+    def _trajectory(self, cmd: crtp.HighLevelCommand) -> Optional[PiecewiseTrajectory]:
+        """The trajectory ``start_trajectory`` names, read from memory now."""
+        entry = self.trajectories.get(cmd.trajectory_id)
+        if entry is None:
+            logger.warning("emulated cf %d: trajectory %d is not defined", self.index,
+                           cmd.trajectory_id)
+            return None
+        ttype, offset, n = entry
+        try:
+            if ttype == TRAJECTORY_TYPE_POLY4D:
+                segments = parse_poly4d(bytes(self.trajectory_memory), offset, n)
+            else:
+                if cmd.time_scale != 1.0 or cmd.reversed:
+                    # as the firmware: compressed ones run forwards at scale 1 only
+                    raise ValueError("a compressed trajectory cannot be time-scaled "
+                                     "or reversed")
+                segments = parse_compressed(bytes(self.trajectory_memory), offset, n)
+            return PiecewiseTrajectory(segments, self.time, time_scale=cmd.time_scale,
+                                       reversed=cmd.reversed)
+        except ValueError as exc:
+            logger.warning("emulated cf %d: trajectory %d: %s", self.index,
+                           cmd.trajectory_id, exc)
+            return None
 
     def _localization(self, ch: int, data: bytes) -> None:
         if ch == crtp.LOC_POSITION_CH:
@@ -500,7 +602,7 @@ class EmulatedCrazyflie:
         self.extpos = pos
         self.extpos_time = self.time
         self.extpos_count += 1
-        self.bias = pos - self.body.position
+        self._set_bias(pos - self.body.position)
 
     def _set_armed(self, arm: bool) -> None:
         self.armed = arm
@@ -574,7 +676,14 @@ class EmulatedCrazyflie:
                     self.setpoint = _Setpoint("stop", timestamp=now)
         sp = self.setpoint
         age = now - sp.timestamp
-        if sp.kind not in ("null", "stop"):
+        if sp.kind in ("null", "stop"):
+            # commander.c ages every setpoint, a stop too: once it is older than
+            # the stabilize timeout its priority lapses and the high-level
+            # commander may fly again (cflib's close_link ends with a zero-thrust
+            # setpoint, which must not lock out the next connection's take-off)
+            if age > WDT_STABILIZE and self.priority == PRIORITY_CRTP:
+                self.priority = PRIORITY_DISABLE
+        else:
             if age > WDT_SHUTDOWN:
                 if self.watchdog != "shutdown":
                     logger.info("emulated cf %d: watchdog shutdown", self.index)
@@ -649,7 +758,10 @@ class EmulatedCrazyflie:
         if g == "supervisor":
             return float(self.supervisor_bits())
         if g == "range":
-            return max(0.0, float(b.position[2])) * 1000.0
+            if n != "zrange":       # the emulated world has no walls or ceiling
+                return float(RANGE_NOTHING_SEEN) if self._multiranger else 0.0
+            # the downward ToF sensor of a flow / z-ranger deck (4 m range)
+            return min(max(0.0, float(b.position[2])), 4.0) * 1000.0 if self._ranging else 0.0
         return 0.0
 
     def _emit_logs(self) -> None:
