@@ -62,7 +62,8 @@ def test_compile_output_option_and_includes(tmp_path: Path) -> None:
     _write(libs, "util.bzz", "function triple(v) { return 3 * v }\n")
     _write(tmp_path, "main.bzz", 'include "util.bzz"\nlog(triple(5))\n')
     res = run_cli("compile", "main.bzz", "-o", "out/prog.bo", "-I", "libs", cwd=tmp_path)
-    assert res.returncode == 1 and "out/prog.bo" in res.stderr      # no such directory
+    assert (res.returncode, res.stderr) == (
+        2, "pybuzz compile: -o out/prog.bo: directory out does not exist\n")
     (tmp_path / "out").mkdir()
     res = run_cli("compile", "main.bzz", "-o", "out/prog.bo", "-I", "libs", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -94,7 +95,7 @@ def test_runtime_error_without_debug_info(tmp_path: Path) -> None:
     assert res.stderr.startswith(prefix)
     offset, _, message = res.stderr[len(prefix):].partition(": ")
     assert offset.isdigit()
-    assert message == "type mismatch: expected table, got integer\n\n"
+    assert message == "type mismatch: expected table, got integer (reading key 'z' of 'x')\n\n"
 
 
 def test_compile_error_report(tmp_path: Path) -> None:
@@ -114,14 +115,14 @@ def test_bad_bytecode_and_missing_files(tmp_path: Path) -> None:
     (tmp_path / "junk.bo").write_bytes(b"not a module")
     res = run_cli("run", "junk.bo", cwd=tmp_path)
     assert res.returncode == 1
-    assert res.stderr.startswith("pybuzz: junk.bo: ")
+    assert res.stderr.startswith("pybuzz run: junk.bo: ")
     res = run_cli("disasm", "junk.bo", cwd=tmp_path)
-    assert res.returncode == 1 and res.stderr.startswith("pybuzz: junk.bo: ")
+    assert res.returncode == 1 and res.stderr.startswith("pybuzz disasm: junk.bo: ")
     for command in ("compile", "run", "disasm"):
         res = run_cli(command, "nope.bzz", cwd=tmp_path)
-        assert (res.returncode, res.stderr) == (1, "pybuzz: nope.bzz: no such file\n")
+        assert (res.returncode, res.stderr) == (1, f"pybuzz {command}: nope.bzz: no such file\n")
     res = run_cli("run", "nope.bo", cwd=tmp_path)
-    assert (res.returncode, res.stderr) == (1, "pybuzz: nope.bo: No such file or directory\n")
+    assert (res.returncode, res.stderr) == (1, "pybuzz run: nope.bo: no such file\n")
 
 
 def test_disasm(tmp_path: Path) -> None:
@@ -153,13 +154,15 @@ def test_run_options(tmp_path: Path) -> None:
                                  f"{os.path.realpath(tmp_path / 'o.bzz')}:2:")
     assert res.stderr.endswith(" : instruction budget exceeded\n\n")
     res = run_cli("run", "--robot-id", "70000", "o.bzz", cwd=tmp_path)
-    assert (res.returncode, res.stderr) == (1, "pybuzz: robot_id must be in 0..65535, got 70000\n")
+    assert (res.returncode, res.stderr) == (
+        2, "pybuzz run: argument --robot-id: must be in 0..65535, got 70000 "
+           "(see 'pybuzz run --help')\n")
 
 
 def test_usage_errors() -> None:
     res = run_cli()
-    assert res.returncode == 2
-    assert "usage: pybuzz" in res.stderr
+    assert (res.returncode, res.stderr) == (
+        2, "pybuzz: the following arguments are required: COMMAND (see 'pybuzz --help')\n")
     res = run_cli("frobnicate")
     assert res.returncode == 2
     res = run_cli("--version")

@@ -425,7 +425,7 @@ def test_calling_nil(make_vm) -> None:
     vm = make_vm("function f() {\n  return g(1)\n}")
     with pytest.raises(pybuzz.BuzzTypeError) as info:
         vm.call("f")
-    assert str(info.value) == "<string>:2:9: type mismatch: expected closure, got nil"
+    assert str(info.value) == "<string>:2:9: type mismatch: expected closure, got nil ('g' is not defined)"
 
 
 def test_missing_parameter(make_vm) -> None:
@@ -464,7 +464,7 @@ def test_empty_script(make_vm) -> None:
 def test_error_in_top_level_on_load(make_vm) -> None:
     with pytest.raises(pybuzz.BuzzTypeError) as info:
         make_vm("x = 1\ny = x.field")
-    assert info.value.message == "type mismatch: expected table, got integer"
+    assert info.value.message == "type mismatch: expected table, got integer (reading key 'field' of 'x')"
     assert (info.value.file, info.value.line) == ("<string>", 2)
 
 
@@ -525,11 +525,11 @@ def test_error_in_nested_callback(make_vm) -> None:
         vm.call("outer")
     err = info.value
     assert err.message == ("host function error: BuzzTypeError: <string>:2:37: "
-                           "type mismatch: expected table, got integer")
+                           "type mismatch: expected table, got integer (reading key 'f')")
     assert (err.line, err.col) == (2, 9)          # the call of the hook
     cause = err.__cause__
     assert isinstance(cause, pybuzz.BuzzTypeError)
-    assert str(cause) == "<string>:2:37: type mismatch: expected table, got integer"
+    assert str(cause) == "<string>:2:37: type mismatch: expected table, got integer (reading key 'f')"
     assert vm.call("fine") == 4
 
 
@@ -547,7 +547,7 @@ def test_hook_may_catch_an_error_of_a_nested_call(make_vm) -> None:
 
     vm.register("safe", safe)
     assert vm.call("go") == 42
-    assert caught == ["type mismatch: expected table, got integer"]
+    assert caught == ["type mismatch: expected table, got integer (reading key 'f')"]
     assert vm.state in ("ready", "done")
 
 
@@ -633,7 +633,7 @@ def test_error_without_debug_info(make_vm) -> None:
     err = info.value
     assert err.file is None and err.position is None
     assert isinstance(err.offset, int) and err.offset > 0
-    assert str(err) == f"bytecode offset {err.offset}: type mismatch: expected table, got integer"
+    assert str(err) == f"bytecode offset {err.offset}: type mismatch: expected table, got integer (reading key 'y')"
 
 
 def test_errors_before_load_and_after_close() -> None:

@@ -324,6 +324,73 @@ static BVM_FORCEINLINE int cmp_res(uint32_t op, bvm_value a, bvm_value b) {
 
 #define BVM_INT_MIN (-2147483647 - 1)
 
+/* ---- naming the culprit of a runtime error ------------------------------
+ * Index (into m->code) of the instruction that pushed the value `depth`
+ * slots below the top just before instruction `at` of the function starting
+ * at `start`: a linear walk back, exact inside one expression (Buzz
+ * expressions have no jumps); -1 when a jump or a return comes first. */
+static int64_t producer_of(const bvm_module *m, uint32_t start, uint32_t at, uint32_t depth) {
+#define BVM_OP_POPS(name, arg, pop, push) pop,
+#define BVM_OP_PUSHES(name, arg, pop, push) push,
+  static const signed char pops[] = {BVM_OPCODES(BVM_OP_POPS)};
+  static const unsigned char pushes[] = {BVM_OPCODES(BVM_OP_PUSHES)};
+#undef BVM_OP_POPS
+#undef BVM_OP_PUSHES
+  uint32_t slot = depth;
+  int64_t i = (int64_t)at - 1;
+  while (i >= (int64_t)start) {
+    uint32_t w = m->code[i], op = w & 0xFFu, pop, push;
+    if (op >= BVM_OP__COUNT || op == BVM_OP_JUMP || op == BVM_OP_JUMPZ ||
+        op == BVM_OP_JUMPNZ || op == BVM_OP_RET0 || op == BVM_OP_RET1 || op == BVM_OP_DONE)
+      return -1;
+    pop = pops[op] == BVM_POP_ARGC1 ? (w >> 8) + 1u : (uint32_t)pops[op];
+    push = pushes[op];
+    if (slot < push) {
+      if (op != BVM_OP_DUP) return push == 1 ? i : -1;
+      slot = 0; /* both copies are the value below */
+    } else {
+      slot += pop - push;
+    }
+    i--;
+  }
+  return -1;
+}
+
+/* The source name of the value pushed by instruction i ("velocity",
+ * "pose.position", "?.x" when the table has no name) into buf; 0 if it
+ * has none (a local, a call result, ...). */
+static int name_of(const bvm_module *m, uint32_t start, int64_t i, char *buf, size_t n, int nest) {
+  uint32_t w;
+  if (i < 0 || n < 2) return 0;
+  w = m->code[i];
+  if ((w & 0xFFu) == BVM_OP_GLOAD) {
+    snprintf(buf, n, "%s", m->str[w >> 8]);
+    return 1;
+  }
+  if ((w & 0xFFu) == BVM_OP_TGET && nest < 4) {
+    int64_t k = producer_of(m, start, (uint32_t)i, 0);
+    char tb[128];
+    if (k < 0 || (m->code[k] & 0xFFu) != BVM_OP_PUSHS) return 0;
+    if (!name_of(m, start, producer_of(m, start, (uint32_t)i, 1), tb, sizeof tb, nest + 1))
+      snprintf(tb, sizeof tb, "?");
+    snprintf(buf, n, "%s.%s", tb, m->str[m->code[k] >> 8]);
+    return 1;
+  }
+  return 0;
+}
+
+/* " 'k'" / " 3" for a table key value, "" for others */
+static void key_text(bvm_value k, char *buf, size_t n) {
+  if (bvmV_isstring(k))
+    snprintf(buf, n, "'%.100s'", bvmS_of(k)->data);
+  else if (bvmV_isint(k))
+    snprintf(buf, n, "%ld", (long)bvmV_toint(k));
+  else if (bvmV_isfloat(k))
+    snprintf(buf, n, "%g", (double)bvmV_tofloat(k));
+  else
+    buf[0] = '\0';
+}
+
 #if defined(__GNUC__) && !defined(BVM_NO_COMPUTED_GOTO)
 #define BVM_USE_CGOTO 1
 #pragma GCC diagnostic push
@@ -707,8 +774,7 @@ redispatch:
   CASE(TGET) {
     bvm_value t = sp[-2], k = sp[-1];
     int32_t i;
-    if (BVM_UNLIKELY(!bvmV_istable(t))) RAISE(BVM_ERR_TYPE, "expected table, got %s",
-                                              bvm_type_name(bvmV_type(t)));
+    if (BVM_UNLIKELY(!bvmV_istable(t))) goto err_table2;
     if (BVM_UNLIKELY(!bvmV_isnum(k) && !bvmV_isstring(k))) goto err_key;
     i = bvmH_find(bvmH_of(t), k);
     sp[-2] = i < 0 ? BVMV_NIL : bvmH_of(t)->node[i].val;
@@ -737,8 +803,7 @@ redispatch:
     const bvm_closure *cl;
     COUNT();
     seg = pc;
-    if (BVM_UNLIKELY(!bvmV_isclosure(fv)))
-      RAISE(BVM_ERR_TYPE, "expected closure, got %s", bvm_type_name(bvmV_type(fv)));
+    if (BVM_UNLIKELY(!bvmV_isclosure(fv))) goto err_call;
     if (BVM_UNLIKELY(vm->icount >= vm->ilimit)) RAISE(BVM_ERR_BUDGET, "%s", "");
     if (BVM_UNLIKELY(vm->depth >= vm->max_depth)) RAISE(BVM_ERR_STACK, "call depth exceeded");
     GCCHECK();
@@ -943,7 +1008,37 @@ err_bit2: {
 err_div:
   RAISE(BVM_ERR_ARITH, "%s", "");
 err_table3:
-  RAISE(BVM_ERR_TYPE, "expected table, got %s", bvm_type_name(bvmV_type(sp[-3])));
+err_table2: {
+  /* TGET [t k], TPUT/TLIT [t k v]: name the table and the key */
+  uint32_t op = w & 0xFFu, at = (uint32_t)(pc - 1 - code);
+  int get = op == BVM_OP_TGET;
+  bvm_value t = get ? sp[-2] : sp[-3], k = get ? sp[-1] : sp[-2];
+  char tname[128], ktext[128];
+  key_text(k, ktext, sizeof ktext);
+  if (!name_of(m, m->funcs[fr->func].start, producer_of(m, m->funcs[fr->func].start, at,
+                                                         get ? 1u : 2u),
+               tname, sizeof tname, 0))
+    tname[0] = '\0';
+  if (tname[0] && ktext[0])
+    RAISE(BVM_ERR_TYPE, "expected table, got %s (%s key %s of '%s')", bvm_type_name(bvmV_type(t)),
+          get ? "reading" : "writing", ktext, tname);
+  if (ktext[0])
+    RAISE(BVM_ERR_TYPE, "expected table, got %s (%s key %s)", bvm_type_name(bvmV_type(t)),
+          get ? "reading" : "writing", ktext);
+  RAISE(BVM_ERR_TYPE, "expected table, got %s", bvm_type_name(bvmV_type(t)));
+}
+err_call: {
+  uint32_t n = ARG(), at = (uint32_t)(pc - 1 - code);
+  bvm_value fv = sp[-(ptrdiff_t)n - 1];
+  char fname[160];
+  if (name_of(m, m->funcs[fr->func].start, producer_of(m, m->funcs[fr->func].start, at, n),
+              fname, sizeof fname, 0)) {
+    if (bvmV_isnil(fv)) RAISE(BVM_ERR_TYPE, "expected closure, got nil ('%s' is not defined)", fname);
+    RAISE(BVM_ERR_TYPE, "expected closure, got %s ('%s' is not a function)",
+          bvm_type_name(bvmV_type(fv)), fname);
+  }
+  RAISE(BVM_ERR_TYPE, "expected closure, got %s", bvm_type_name(bvmV_type(fv)));
+}
 err_key: {
   /* the key is the second operand of TGET (top) or TPUT/TLIT (below the value) */
   uint32_t op = w & 0xFFu;

@@ -12,7 +12,8 @@ Sub-commands (more are added by registering a function in :data:`COMMANDS`)::
     pybuzz sweep FILE.toml [--out DIR] | --report DIR    parameter sweeps on Dask
 
 Exit status: 0 on success, 1 on a compile, bytecode, runtime or I/O error,
-2 on a usage error.
+2 on a usage error; every mistake is one line ``pybuzz COMMAND: ...`` on
+standard error (with a traceback only under ``-v``).
 """
 from __future__ import annotations
 
@@ -24,7 +25,9 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
-from .errors import BuzzBytecodeError, BuzzCompileError, BuzzRuntimeError
+from .cliutil import (CommandError, Parser, check_input_file, check_output_file, int_range,
+                      positive_int, run_command)
+from .errors import BuzzBytecodeError, BuzzRuntimeError
 
 log = logging.getLogger("pybuzz.cli")
 
@@ -32,8 +35,8 @@ log = logging.getLogger("pybuzz.cli")
 CommandAdder = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
 
 
-class CliError(Exception):
-    """An error reported as ``pybuzz: message`` with exit status 1."""
+#: An error reported as ``pybuzz COMMAND: message`` with exit status 1.
+CliError = CommandError
 
 
 def _err(text: str) -> None:
@@ -49,14 +52,14 @@ def _include_path(args: argparse.Namespace) -> list[str] | None:
 def _compile_path(path: str, include_path: list[str] | None) -> bytes:
     from .compiler import compile_file
 
-    if not os.path.exists(path):
-        raise CliError(f"{path}: no such file")
+    check_input_file(path)
     return compile_file(path, include_path=include_path)
 
 
 def _read_script(path: str, include_path: list[str] | None) -> bytes:
     """Bytecode of a ``.bo`` file, or of a ``.bzz`` file compiled now."""
     if path.endswith(".bo"):
+        check_input_file(path)
         try:
             with open(path, "rb") as f:
                 return f.read()
@@ -77,6 +80,7 @@ def _bo_name(path: str) -> str:
 def cmd_compile(args: argparse.Namespace) -> int:
     src: str = args.source
     out = args.output or _bo_name(src)
+    check_output_file(out, "-o")
     data = _compile_path(src, _include_path(args))
     try:
         Path(out).write_bytes(data)
@@ -137,10 +141,10 @@ def _add_run(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None
     p.add_argument("script", help="a .bzz script or a .bo module")
     p.add_argument("-I", "--include", action="append", default=[], metavar="DIR",
                    help="directory searched by include (repeatable)")
-    p.add_argument("--robot-id", type=int, default=1, help="robot id (default 1)")
-    p.add_argument("--budget", type=int, default=None,
+    p.add_argument("--robot-id", type=int_range(0, 65535), default=1, help="robot id")
+    p.add_argument("--budget", type=positive_int, default=None,
                    help="maximum number of VM instructions (default: unlimited)")
-    p.add_argument("--max-depth", type=int, default=1000, help="maximum call depth (default 1000)")
+    p.add_argument("--max-depth", type=positive_int, default=1000, help="maximum call depth")
     p.add_argument("--seed", type=int, default=None,
                    help="seed math.rng before the top level (default: seeded from the clock)")
     p.set_defaults(func=cmd_run)
@@ -170,9 +174,10 @@ def _add_disasm(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> N
     p.set_defaults(func=cmd_disasm)
 
 
-def _subpackage_command(name: str, module: str) -> CommandAdder:
+def _subpackage_command(name: str, module: str, help: str) -> CommandAdder:
     """A registrar for a sub-command defined in ``module`` (``add_parser(sub)``),
-    imported only when the parser is built."""
+    imported only when that command is the one run (``pybuzz --help`` lists it
+    with ``help`` without importing it)."""
 
     def add(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
         import importlib
@@ -180,14 +185,20 @@ def _subpackage_command(name: str, module: str) -> CommandAdder:
         importlib.import_module(module, __package__).add_parser(sub)
 
     add.__name__ = add.__qualname__ = f"_add_{name}"
+    add.command = name  # type: ignore[attr-defined]
+    add.help = help     # type: ignore[attr-defined]
     return add
 
 
-_add_swarm = _subpackage_command("swarm", ".hub.cli")
-_add_fly = _subpackage_command("fly", ".groundstation.cli_fly")
-_add_emulate = _subpackage_command("emulate", ".links.cli_emulate")
-_add_experiment = _subpackage_command("experiment", ".experiments.cli")
-_add_sweep = _subpackage_command("sweep", ".sweep.cli")
+_add_swarm = _subpackage_command("swarm", ".hub.cli", "run a script on N emulated robots")
+_add_fly = _subpackage_command("fly", ".groundstation.cli_fly",
+                               "fly a Buzz script on Crazyflies / MAVLink vehicles")
+_add_emulate = _subpackage_command("emulate", ".links.cli_emulate",
+                                   "serve emulated vehicles on loopback UDP")
+_add_experiment = _subpackage_command("experiment", ".experiments.cli",
+                                      "reproduce a study in emulation")
+_add_sweep = _subpackage_command("sweep", ".sweep.cli",
+                                 "parameter sweeps / Monte-Carlo studies (Dask)")
 
 
 #: Sub-command registrars, in the order they appear in ``pybuzz --help``.
@@ -195,40 +206,48 @@ COMMANDS: list[CommandAdder] = [_add_compile, _add_run, _add_disasm, _add_swarm,
                                _add_emulate, _add_experiment, _add_sweep]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def _selected_command(argv: Sequence[str]) -> str | None:
+    """The sub-command named on the command line (the first word that is one)."""
+    names = {getattr(add, "command", None) for add in COMMANDS}
+    for word in argv:
+        if word in names:
+            return word
+        if not word.startswith("-"):
+            return None
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``pybuzz`` parser.  With ``argv``, only the sub-command it names is
+    fully built (so that ``pybuzz run`` does not import the swarm hub, numpy
+    or scipy); the others are listed with their one-line help."""
+    parser = Parser(
         prog="pybuzz",
         description="PyBuzz: compile, run and inspect Buzz swarm scripts.")
     parser.add_argument("--version", action="version", version=f"pybuzz {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="more log output on stderr (repeatable)")
+                        help="more log output on stderr, and tracebacks of errors (repeatable)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    selected = _selected_command(argv) if argv is not None else None
     for add in COMMANDS:
-        add(sub)
+        name = getattr(add, "command", None)
+        if name is not None and argv is not None and name != selected:
+            sub.add_parser(name, help=getattr(add, "help", None), add_help=False)
+        else:
+            add(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``pybuzz`` console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(words)
+    args = parser.parse_args(words)
     if args.verbose:
         logging.basicConfig(level=logging.DEBUG if args.verbose > 1 else logging.INFO,
                             format="%(name)s: %(message)s")
-    try:
-        return int(args.func(args))
-    except BuzzCompileError as exc:
-        _err(f"{exc}\n")
-        return 1
-    except BuzzBytecodeError as exc:
-        _err(f"pybuzz: {exc}\n")
-        return 1
-    except CliError as exc:
-        _err(f"pybuzz: {exc}\n")
-        return 1
-    except BrokenPipeError:
-        return 1
+    return run_command(args.func, args, args.command, verbose=bool(args.verbose))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -107,7 +107,7 @@ def test_failed_robot_gives_status_1(tmp_path):
     rc, out, err = _run(str(script), "--robots", "2", "--steps", "2", "--no-progress")
     assert rc == 1
     assert err.splitlines() == [
-        f"[R1] step 1 (step): {script}:2:31: type mismatch: expected closure, got nil",
+        f"[R1] step 1 (step): {script}:2:31: type mismatch: expected closure, got nil ('nothere' is not defined)",
         "pybuzz swarm: 2 robots, 2 steps, 1 failed; messages sent 0, delivered 0, "
         "dropped 0, oversized 0"]
 

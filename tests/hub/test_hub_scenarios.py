@@ -397,8 +397,10 @@ def test_a_failing_vm_is_isolated_and_reported(make_hub, caplog):
     assert [(e.step, e.robot_id, e.stage) for e in hub.errors] == [
         (3, 2, "step"), (5, 3, "process_in")]
     assert isinstance(hub.errors[0].error, pybuzz.BuzzTypeError)
-    assert hub.errors[0].error.message == "type mismatch: expected closure, got nil"
-    assert hub.errors[1].error.message == "type mismatch: expected closure, got nil"
+    assert hub.errors[0].error.message == ("type mismatch: expected closure, got nil "
+                                           "('undefined_function' is not defined)")
+    assert hub.errors[1].error.message == ("type mismatch: expected closure, got nil "
+                                           "('nothere' is not defined)")
     assert hub.failed == [2, 3]
     assert hub.stats.active == 2
     assert "[R2] step 3 (step): " in caplog.text

@@ -272,7 +272,7 @@ def test_error_inside_included_file(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     lines, exc = _load_source('include "vec2.bzz"\nlog("x")\nlog(math.vec2.length(5))\n', tmp_path)
     assert lines == ["x"]
     assert isinstance(exc, pybuzz.BuzzTypeError), exc
-    assert exc.message == "type mismatch: expected table, got integer"
+    assert exc.message.startswith("type mismatch: expected table, got integer (reading key ")
     assert exc.file is not None and Path(exc.file).name == "vec2.bzz"
 
 
