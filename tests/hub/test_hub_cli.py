@@ -67,7 +67,9 @@ def test_log_lines_are_prefixed_and_summary_printed(tmp_path):
                         "--range", "1.5", "--spacing", "1.0", "--no-progress")
     assert rc == 0
     assert out == "[R0] n=1\n[R1] n=2\n[R2] n=1\n"
-    assert err == ("pybuzz swarm: 3 robots, 3 steps, 0 failed; messages sent 0, "
+    assert err == ("global           robots           min         mean          max\n"
+                   "t                     3             3            3            3\n"
+                   "pybuzz swarm: 3 robots, 3 steps, 0 failed; messages sent 0, "
                    "delivered 0, dropped 0, oversized 0\n")
 
 
@@ -107,11 +109,86 @@ def test_failed_robot_gives_status_1(tmp_path):
     rc, out, err = _run(str(script), "--robots", "2", "--steps", "2", "--no-progress")
     assert rc == 1
     assert err.splitlines() == [
-        f"[R1] step 1 (step): {script}:2:31: type mismatch: expected closure, got nil ('nothere' is not defined)",
+        f"pybuzz swarm: {script}:2:31: warning: 'nothere' is called but never assigned by "
+        "the script nor provided by the host (a typo or a missing hook?)",
+        f"[R1] step 1 (step): {script}:2:31: type mismatch: expected closure, got nil "
+        "('nothere' is not defined)",
         "pybuzz swarm: 2 robots, 2 steps, 1 failed; messages sent 0, delivered 0, "
         "dropped 0, oversized 0"]
 
 
-def test_usage_errors():
-    assert _run("x.bzz", "--robots", "0")[0] == 2
-    assert _run("x.bzz", "--save", "out.txt")[0] == 2
+def test_identical_errors_of_many_robots_are_reported_once(tmp_path):
+    script = tmp_path / "typo.bzz"
+    script.write_text("function init() {}\nfunction step() { velocty(1, 0) }\n")
+    rc, _, err = _run(str(script), "--robots", "20", "--steps", "3", "--no-progress")
+    assert rc == 1
+    lines = err.splitlines()
+    assert lines[1] == (f"[R0-R19] step 1 (step): {script}:2:18: type mismatch: expected "
+                        "closure, got nil ('velocty' is not defined)")
+    assert len(lines) == 3 and lines[2].startswith("pybuzz swarm: 20 robots, 3 steps, 20 failed")
+
+
+def test_bad_hook_arguments_are_named_once(tmp_path):
+    script = tmp_path / "g.bzz"
+    script.write_text("function init() {}\nfunction step() { goto(1) }\n")
+    rc, _, err = _run(str(script), "--robots", "3", "--steps", "4", "--no-progress")
+    assert rc == 0
+    assert err.splitlines()[0] == ("[R0-R2] step 1: goto(1): expected 2 or 3 numbers "
+                                   "(call ignored; further ones are not reported)")
+
+
+def test_report_and_globals(tmp_path):
+    import json
+
+    script = tmp_path / "c.bzz"
+    script.write_text('function init() { n = 0 tag = "r" t = {} }\n'
+                      "function step() { n = n + id }\n")
+    rep = tmp_path / "final.csv"
+    rc, _, err = _run(str(script), "--robots", "3", "--steps", "2", "--no-progress",
+                      "--report", str(rep))
+    assert rc == 0
+    assert rep.read_text() == "robot,n,tag\n0,0,r\n1,2,r\n2,4,r\n"
+    assert err.splitlines()[:3] == [
+        "global           robots           min         mean          max",
+        "n                     3             0            2            4",
+        "tag                   3  r"]
+    rep = tmp_path / "final.json"
+    rc, _, _ = _run(str(script), "--robots", "2", "--steps", "1", "--no-progress",
+                    "--report", str(rep), "--globals", "n")
+    assert rc == 0
+    assert json.loads(rep.read_text()) == [{"robot": 0, "n": 0}, {"robot": 1, "n": 1}]
+
+
+def test_save_holds_calls_and_logs(tmp_path):
+    script = tmp_path / "m.bzz"
+    script.write_text('function init() {}\nfunction step() { goto(1, 2)  log("hi ", id) }\n')
+    npz = tmp_path / "t.npz"
+    rc, out, _ = _run(str(script), "--robots", "2", "--steps", "2", "--no-progress",
+                      "--save", str(npz))
+    assert rc == 0 and out == "[R0] hi 0\n[R1] hi 1\n[R0] hi 0\n[R1] hi 1\n"
+    d = np.load(npz)
+    assert d["positions"].shape == (3, 2, 3)
+    assert d["call_step"].tolist() == [1, 1, 2, 2] and d["call_robot"].tolist() == [0, 1, 0, 1]
+    assert d["call_name"].tolist() == ["goto"] * 4 and d["call_args"][0] == "[1, 2]"
+    assert d["log_step"].tolist() == [1, 1, 2, 2] and d["log_line"].tolist()[1] == "hi 1"
+    csv = tmp_path / "t.csv"
+    rc, _, _ = _run(str(script), "--robots", "2", "--steps", "1", "--no-progress",
+                    "--save", str(csv))
+    assert (tmp_path / "t.events.csv").read_text().splitlines() == [
+        "step,time,robot,kind,name,text",
+        '1,0.1,0,call,goto,"[1, 2]"', "1,0.1,0,log,,hi 0",
+        '1,0.1,1,call,goto,"[1, 2]"', "1,0.1,1,log,,hi 1"]
+
+
+def test_usage_errors(tmp_path):
+    with pytest.raises(SystemExit):
+        _args("x.bzz", "--robots", "0")
+    script = tmp_path / "s.bzz"
+    script.write_text("function init() {}\nfunction step() {}\n")
+    rc, _, err = _run(str(script), "--save", "out.txt")
+    assert (rc, err) == (2, "pybuzz swarm: --save out.txt: needs a .npz or .csv file name\n")
+    rc, _, err = _run(str(script), "--save", str(tmp_path / "no" / "t.npz"))
+    assert (rc, err) == (2, f"pybuzz swarm: --save {tmp_path}/no/t.npz: directory "
+                            f"{tmp_path}/no does not exist\n")
+    rc, _, err = _run(str(tmp_path / "nofile.bzz"))
+    assert (rc, err) == (1, f"pybuzz swarm: {tmp_path}/nofile.bzz: no such file\n")

@@ -19,7 +19,7 @@ from typing import Collection, Iterator, Optional, Union
 from .bytecode import Module
 from .opcodes import OPS, POP_ARGC1, TERMINATORS, Arg, Op, decode
 
-__all__ = ["UndefinedCall", "undefined_calls", "callee_of"]
+__all__ = ["UndefinedCall", "undefined_calls", "callee_of", "builtin_names"]
 
 
 @dataclass(frozen=True)
@@ -110,3 +110,12 @@ def undefined_calls(module: Union[Module, bytes, bytearray],
         seen.add(name)
         found.append(UndefinedCall(name, offset, *_position(m, offset)))
     return found
+
+
+def builtin_names() -> set[str]:
+    """The globals a fresh VM provides before any script runs (``log``,
+    ``math``, ``neighbors``, ...)."""
+    from .._bvm import BuzzVM
+
+    with BuzzVM(robot_id=0, script="") as probe:
+        return {k for k in probe.globals.keys() if isinstance(k, str)}
