@@ -135,4 +135,22 @@ def test_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
                     "Spring-Damper_2_deviation_x.png", "Spring-Damper_2_deviation_y.png",
                     "Spring-Damper_2_trajectory.png"]
     assert main(["-c", "X", str(tmp_path / "missing.csv")]) == 1
-    assert "error: [Errno 2] No such file or directory" in capsys.readouterr().err
+    assert capsys.readouterr().err == (f"python -m pybuzz.analysis: {tmp_path / 'missing.csv'}: "
+                                       "No such file or directory\n")
+
+
+def test_command_line_window(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--window START,END`` analyses that window (as ``pybuzz experiment fabric`` does)."""
+    from pybuzz.analysis.__main__ import main
+    from pybuzz.analysis.tables import markdown_table
+
+    a = tmp_path / "a.csv"
+    write_csv(a, synthetic_flight(0.6, 23))
+    assert main(["-c", "SD", str(a), "--window", "3,10"]) == 0
+    expected = markdown_table({"SD": [flight_cooperation(load_csv(a), 3.0, 7.0)]})
+    assert capsys.readouterr().out == expected
+    with pytest.raises(SystemExit):
+        main(["-c", "SD", str(a), "--window", "10,3"])
+    assert capsys.readouterr().err == (
+        "python -m pybuzz.analysis: argument --window: expected 0 <= START < END, got '10,3' "
+        "(see 'python -m pybuzz.analysis --help')\n")

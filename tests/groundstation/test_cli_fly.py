@@ -52,11 +52,15 @@ def test_fly_argument_errors() -> None:
     assert out.getvalue() == "pybuzz fly: 1 --start for 2 URIs\n"
     with pytest.raises(SystemExit):
         parse(["fly", TRIANGLE, "--uris", "emu://1", "--start", "0,0"])
+    with pytest.raises(SystemExit):
+        parse(["fly", TRIANGLE, "--uris", "emu://1", "--fence", "0,0,0,0.1,1,1"])
+    with pytest.raises(SystemExit):
+        parse(["fly", TRIANGLE, "--uris", "emu://x"])
     out = io.StringIO()
-    args = parse(["fly", TRIANGLE, "--uris", "emu://1", "--fence", "0,0,0,0.1,1,1"])
+    args = parse(["fly", TRIANGLE, "--uris", "emu://1", "--height", "10"])
     assert cli_fly.run(args, out=out) == 2
-    assert out.getvalue() == ("pybuzz fly: the geofence must be a box larger than twice "
-                              "its margin\n")
+    assert out.getvalue() == ("pybuzz fly: --height 10 is outside the geofence (z from 0 to "
+                              "2.5 m with a 0.1 m margin; see --fence)\n")
 
 
 def test_fly_unreachable_vehicle_exit_status(emu_index) -> None:

@@ -51,7 +51,8 @@ def test_cli_usage_and_validation_errors(tmp_path: Path) -> None:
     assert run_cli(["--report", str(tmp_path / "none")]) == (
         1, "", f"pybuzz sweep: {tmp_path / 'none'}: no sweep.json (not a sweep results "
                "directory)\n")
-    assert run_cli([str(bad), "--workers", "0"])[0] == 2
+    with pytest.raises(SystemExit):                          # refused by the parser
+        run_cli([str(bad), "--workers", "0"])
 
 
 def test_example_sweep_file_is_valid() -> None:

@@ -25,6 +25,8 @@ import importlib.util
 import sys
 from typing import Optional, TextIO
 
+from ..cliutil import UsageError, check_output_dir, positive_float, positive_int
+
 __all__ = ["add_parser", "run"]
 
 
@@ -42,13 +44,14 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                     "control, N spring-damper and N Lennard-Jones flights of 3 emulated "
                     "Crazyflies; writes the correlation table, mu/sigma, plots and "
                     "trajectories.")
-    f.add_argument("--flights", type=int, default=5,
+    f.add_argument("--flights", type=positive_int, default=5,
                    help="flights per formation controller (default 5)")
     f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
     f.add_argument("--out", default="fabric-results", metavar="DIR",
                    help="output directory (default fabric-results)")
-    f.add_argument("--jobs", type=int, default=1, help="flights run in parallel processes")
-    f.add_argument("--fabric-mass", type=float, default=None, metavar="KG",
+    f.add_argument("--jobs", type=positive_int, default=1,
+                   help="flights run in parallel processes (default 1)")
+    f.add_argument("--fabric-mass", type=positive_float, default=None, metavar="KG",
                    help="fabric mass in kg (default 0.020)")
     f.add_argument("--measured-payload", action="store_true",
                    help="use the measured 18 g payload per Crazyflie instead of the 15 g "
@@ -81,6 +84,11 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
 
     if args.flights < 1 or args.jobs < 1:
         err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
+        return 2
+    try:
+        check_output_dir(args.out, "--out")
+    except UsageError as exc:
+        err.write(f"pybuzz experiment fabric: {exc}\n")
         return 2
     changes: dict[str, object] = {"station": args.station}
     if args.fabric_mass is not None:

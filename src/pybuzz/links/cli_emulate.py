@@ -10,6 +10,8 @@ import logging
 import threading
 from typing import Any, Optional
 
+from ..cliutil import int_range, nonneg_float, port, positive_int
+
 __all__ = ["add_parser", "run"]
 
 logger = logging.getLogger(__name__)
@@ -17,16 +19,19 @@ logger = logging.getLogger(__name__)
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``emulate`` subcommand to an ``argparse`` subparsers object."""
-    p = subparsers.add_parser("emulate", help="serve emulated vehicles on loopback UDP")
+    p = subparsers.add_parser("emulate", help="serve emulated vehicles on loopback UDP",
+                              description="Serve emulated Crazyflies on loopback UDP: vehicle "
+                                          "k answers on udp://127.0.0.1:PORT+k until Ctrl-C, "
+                                          "so that cflib's own examples fly it.")
     p.add_argument("vehicle", choices=["crazyflie"], help="vehicle type to emulate")
-    p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
-    p.add_argument("--port", type=int, default=19850,
+    p.add_argument("--count", type=positive_int, default=1, help="number of vehicles (default 1)")
+    p.add_argument("--port", type=port, default=19850,
                    help="UDP port of vehicle 0; vehicle k uses port+k (default 19850)")
-    p.add_argument("--spacing", type=float, default=0.5,
+    p.add_argument("--spacing", type=nonneg_float, default=0.5,
                    help="vehicles start on the x axis this far apart (m, default 0.5)")
-    p.add_argument("--protocol-version", type=int, default=12,
+    p.add_argument("--protocol-version", type=int_range(4, 12), default=12,
                    help="CRTP protocol version to report (4..12; <= 8 makes cflib use "
-                        "legacy setpoint encodings)")
+                        "legacy setpoint encodings; default 12)")
     p.set_defaults(func=run)
     return p
 

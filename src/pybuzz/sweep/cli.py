@@ -23,6 +23,8 @@ import sys
 from pathlib import Path
 from typing import Optional, TextIO
 
+from ..cliutil import CommandError, UsageError, check_input_file, check_output_dir, positive_int
+
 __all__ = ["add_parser", "run"]
 
 
@@ -41,9 +43,9 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                    help="address of a running Dask scheduler (tcp://host:8786)")
     p.add_argument("--backend", choices=("auto", "dask", "processes", "inprocess"),
                    default="auto", help="auto (default): dask if installed, else processes")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="local workers (default: the number of cores)")
-    p.add_argument("--batch-size", type=int, default=None, metavar="N",
+    p.add_argument("--batch-size", type=positive_int, default=None, metavar="N",
                    help="runs per task (default: about 8 tasks per worker, at most 64 runs)")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the runs recorded as failed")
@@ -87,11 +89,24 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
         err.write("pybuzz sweep: --batch-size must be >= 1\n")
         return 2
     try:
+        check_input_file(args.config)
+    except CommandError as exc:
+        err.write(f"pybuzz sweep: {exc}\n")
+        return 1
+    try:
         cfg = load(args.config)
     except SweepConfigError as exc:
-        err.write(f"pybuzz sweep: {args.config}: {exc}\n")
+        text = str(exc)
+        if not text.startswith(f"{args.config}: "):
+            text = f"{args.config}: {text}"
+        err.write(f"pybuzz sweep: {text}\n")
         return 2
     outdir = Path(args.out) if args.out else Path(f"{Path(args.config).stem}-results")
+    try:
+        check_output_dir(str(outdir), "--out")
+    except UsageError as exc:
+        err.write(f"pybuzz sweep: {exc}\n")
+        return 2
     if args.dry_run:
         out.write(f"{cfg.name}: experiment {cfg.experiment!r}, {len(cfg.points)} grid points x "
                   f"{len(cfg.seeds)} seeds = {cfg.n_runs} runs -> {outdir}\n")

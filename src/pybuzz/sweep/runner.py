@@ -443,6 +443,10 @@ def sweep(config: Union[SweepConfig, Mapping[str, Any], PathLike], client: Any =
 
     try:
         if todo:
+            if progress and client is None and backend in ("auto", "dask"):
+                # starting a cluster and its workers takes seconds: say so
+                sys.stderr.write(f"{cfg.name}: starting the workers...\n")
+                sys.stderr.flush()
             be = _make_backend(backend, client, scheduler, workers)
             bsize = batch_size or _auto_batch(len(todo), be.slots)
             if bsize < 1:
@@ -451,6 +455,8 @@ def sweep(config: Union[SweepConfig, Mapping[str, Any], PathLike], client: Any =
 
             bar = tqdm(total=len(units), initial=skipped, unit="run", disable=not progress,
                        desc=cfg.name, file=sys.stderr, dynamic_ncols=True)
+            bar.set_postfix_str(f"{be.slots} workers on {be.name}, waiting for the first "
+                                "results (the workers import and compile first)")
             batches: Deque[Tuple[List[WorkUnit], int]] = collections.deque(
                 (todo[i:i + bsize], 0) for i in range(0, len(todo), bsize))
             inflight: Dict[Any, Tuple[List[WorkUnit], int]] = {}

@@ -144,6 +144,11 @@ class FlightConfig:
             raise ValueError("the control period must be a whole number of physics steps")
         if self.window <= 0 or self.settle < 0 or self.tail < 0:
             raise ValueError("window must be > 0, settle and tail >= 0")
+        for name in ("gain", "tau", "k_alt", "turbulence_time", "gust_rate", "gust_peak",
+                     "uav_disturbance_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         for name in ("k", "B", "eps", "sigma"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):
