@@ -21,7 +21,6 @@ import argparse
 import logging
 import os
 import sys
-from pathlib import Path
 from typing import Callable, Sequence
 
 from . import __version__
@@ -83,7 +82,8 @@ def cmd_compile(args: argparse.Namespace) -> int:
     check_output_file(out, "-o")
     data = _compile_path(src, _include_path(args))
     try:
-        Path(out).write_bytes(data)
+        with open(out, "wb") as f:
+            f.write(data)
     except OSError as exc:
         raise CliError(f"{out}: {exc.strerror or exc}") from exc
     log.info("wrote %s (%d bytes)", out, len(data))
@@ -107,6 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     script: str = args.script
     name = _bo_name(script)
     data = _read_script(script, _include_path(args))
+    _warn_undefined_calls(data, "run")
     try:
         vm = BuzzVM(robot_id=args.robot_id, budget=args.budget, max_depth=args.max_depth,
                     seed=args.seed)
@@ -131,6 +132,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     sys.stdout.flush()
     vm.close()
     return 0
+
+
+def _warn_undefined_calls(data: bytes, command: str) -> None:
+    """``pybuzz COMMAND: FILE:L:C: warning: 'x' is called but never assigned ...``
+    for each call to a global that neither the script nor the VM defines."""
+    from .compiler.lint import builtin_names, undefined_calls
+
+    try:
+        found = undefined_calls(data, builtin_names())
+    except BuzzBytecodeError:
+        return                       # reported when the module is loaded
+    for u in found:
+        _err(f"pybuzz {command}: {u}\n")
 
 
 def _add_run(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:

@@ -78,7 +78,7 @@ def test_safe_separation_and_thrust(flights: dict[str, list[FlightResult]]) -> N
 def test_flight_shape(flights: dict[str, list[FlightResult]]) -> None:
     r = flights["sd"][0]
     cfg = r.config
-    assert r.robots == ("cf1", "cf2", "cf3")
+    assert r.robots == ("R0", "R1", "R2")
     assert r.positions.shape == (r.t.size, 3, 3)
     assert r.t[0] == 0.0 and r.t[-1] == pytest.approx(cfg.duration)
     assert r.window_end - r.window_start == pytest.approx(7.0)
@@ -195,7 +195,7 @@ def test_outputs_written_and_loadable(tmp_path: Path, short_protocol: ProtocolRe
     assert csv_lines[2] == f"Spring-Damper,1,{sd.cooperation.rho_x:.4f},{sd.cooperation.rho_y:.4f}," \
         f"{sd.cooperation.mean:.4f}"
     log = load_csv(tmp_path / "trajectories" / "spring_damper_1.csv")
-    assert log.robots == ["cf1", "cf2", "cf3"]
+    assert log.robots == ["R0", "R1", "R2"]
     assert np.allclose(log.positions, sd.positions, atol=1e-6)
     assert np.allclose(log.t, sd.t, atol=1e-6)
     for p in paths.values():

@@ -319,7 +319,7 @@ def run_flight(config: FlightConfig, seed: int,
     spacing = pairwise_distances(p[m])
     return FlightResult(
         config=config, seed=int(seed), t=t, positions=p,
-        robots=tuple(f"cf{i + 1}" for i in range(config.n_uavs)), cooperation=coop,
+        robots=tuple(f"R{i}" for i in range(config.n_uavs)), cooperation=coop,
         window_start=w0, window_end=w1, min_separation=float(world.min_separation),
         thrust_limited_steps=tuple(int(s) for s in world.thrust_limited_steps),
         saturated_steps=tuple(int(s) for s in world.saturated_steps),
