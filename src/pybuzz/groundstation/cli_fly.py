@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import sys
 from typing import Any, List, Optional, Sequence, TextIO
 
@@ -161,17 +162,38 @@ def explain_link_error(text: str) -> str:
     return text
 
 
+_ROBOT_TAG = re.compile(r"\[R\d+\] ")
+
+
 class _FlyLogFilter(logging.Filter):
-    """Drops the station's connection-failure records when the failure is
-    reported as the command's error anyway (no message twice)."""
+    """Each problem once: drops the station's connection-failure records when
+    the failure is reported as the command's error anyway, the hub's copy of a
+    script error (the station reports it), and the same message about another
+    vehicle (remembered in :attr:`repeats`, summed up at the end)."""
 
     def __init__(self, reraised: bool) -> None:
         super().__init__()
         self.reraised = reraised
+        #: first vehicle name of each message -> the other vehicles it was about
+        self.repeats: dict[str, list[str]] = {}
+        self._seen: dict[tuple[str, str], str] = {}
 
     def filter(self, record: logging.LogRecord) -> bool:
-        if self.reraised and isinstance(record.args, tuple) and \
-                any(isinstance(a, BaseException) for a in record.args):
+        args = record.args if isinstance(record.args, tuple) else ()
+        if any(type(a).__name__ == "RobotError" for a in args):
+            return False
+        if self.reraised and any(isinstance(a, BaseException) for a in args):
+            return False
+        if args and isinstance(args[0], str) and record.msg.startswith("%s: "):
+            rest = _ROBOT_TAG.sub("", record.msg % (("",) + args[1:]))
+            key = (record.msg, rest)
+            first = self._seen.get(key)
+            if first is None:
+                self._seen[key] = args[0]
+                return True
+            others = self.repeats.setdefault(first, [])
+            if args[0] not in others:
+                others.append(args[0])
             return False
         return True
 
@@ -183,7 +205,9 @@ class _LogSetup:
     def __init__(self, err: TextIO, verbose: int, reraised: bool) -> None:
         self.handler = logging.StreamHandler(err)
         self.handler.setFormatter(logging.Formatter("pybuzz fly: %(message)s"))
-        self.handler.addFilter(_FlyLogFilter(reraised))
+        self.filter = _FlyLogFilter(reraised)
+        self.handler.addFilter(self.filter)
+        self.err = err
         self.handler.setLevel(logging.INFO if verbose else logging.WARNING)
         self.verbose = verbose
         self.saved: list[tuple[logging.Logger, int, bool]] = []
@@ -202,9 +226,30 @@ class _LogSetup:
 
     def __exit__(self, *exc: Any) -> None:
         logging.getLogger("pybuzz").removeHandler(self.handler)
+        for first, others in self.filter.repeats.items():
+            self.err.write(f"pybuzz fly: {', '.join(others)}: the same as {first}\n")
         for lg, level, prop in self.saved:
             lg.setLevel(level)
             lg.propagate = prop
+
+
+def _warn_undefined(script: str, include: Optional[List[str]], errs: TextIO) -> None:
+    """Warn about calls to globals that neither the script, the VM nor the
+    ground station's hooks define (``velocity`` instead of ``set_velocity``)."""
+    from ..compiler import compile_file
+    from ..compiler.lint import builtin_names, undefined_calls
+    from ..errors import BuzzError
+    from .hooks import ALIASES, HOOKS
+
+    if script.endswith(".bo"):
+        return
+    try:
+        data = compile_file(script, include_path=include)
+    except (BuzzError, OSError):
+        return                      # reported when the station compiles it
+    provided = builtin_names() | set(HOOKS) | set(ALIASES) | {"pose", "flying", "armed"}
+    for u in undefined_calls(data, provided):
+        errs.write(f"pybuzz fly: {u}\n")
 
 
 def run(args: argparse.Namespace, out: Optional[TextIO] = None,
@@ -240,6 +285,7 @@ def run(args: argparse.Namespace, out: Optional[TextIO] = None,
     except CommandError as exc:
         errs.write(f"pybuzz fly: {exc}\n")
         return 1
+    _warn_undefined(args.script, args.include or None, errs)
     printer = _StatusPrinter(stream, every=int(round(args.rate / 4)) or 1)
     with _LogSetup(errs, int(getattr(args, "verbose", 0) or 0), not args.skip_unreachable):
         try:

@@ -21,9 +21,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Optional, TextIO
+from typing import TYPE_CHECKING, Optional, TextIO
 
 from ..cliutil import CommandError, UsageError, check_input_file, check_output_dir, positive_int
+
+if TYPE_CHECKING:
+    from .config import SweepConfig
 
 __all__ = ["add_parser", "run"]
 
@@ -40,13 +43,17 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
     p.add_argument("--out", default=None, metavar="DIR",
                    help="results directory (default: <sweep file stem>-results)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="address of a running Dask scheduler (tcp://host:8786)")
+                   help="address of a running Dask scheduler (tcp://host:8786; default: a "
+                        "local cluster started for the sweep)")
     p.add_argument("--backend", choices=("auto", "dask", "processes", "inprocess"),
                    default="auto", help="auto (default): dask if installed, else processes")
     p.add_argument("--workers", type=positive_int, default=None, metavar="N",
                    help="local workers (default: the number of cores)")
     p.add_argument("--batch-size", type=positive_int, default=None, metavar="N",
                    help="runs per task (default: about 8 tasks per worker, at most 64 runs)")
+    p.add_argument("--seeds", type=positive_int, default=None, metavar="N",
+                   help="run N seeds per grid point instead of the file's 'seeds' (a "
+                        "quick trial of a long sweep; default: the file's)")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the runs recorded as failed")
     p.add_argument("--dry-run", action="store_true",
@@ -57,6 +64,21 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
     p.add_argument("--no-plots", action="store_true", help="report without plots")
     p.set_defaults(func=run)
     return p
+
+
+def _load(path: str, seeds: Optional[int]) -> "SweepConfig":
+    """The sweep file, with ``seeds = N`` when ``seeds`` is given."""
+    from .config import SweepConfigError, _toml_loads, from_dict, load
+
+    if seeds is None:
+        return load(path)
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = _toml_loads(f.read(), path)
+    except OSError as exc:
+        raise SweepConfigError(f"{path}: {exc.strerror or exc}") from exc
+    data["seeds"] = seeds
+    return from_dict(data, default_name=Path(path).stem)
 
 
 def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
@@ -94,7 +116,7 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
         err.write(f"pybuzz sweep: {exc}\n")
         return 1
     try:
-        cfg = load(args.config)
+        cfg = _load(args.config, getattr(args, "seeds", None))
     except SweepConfigError as exc:
         text = str(exc)
         if not text.startswith(f"{args.config}: "):
