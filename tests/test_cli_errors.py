@@ -189,9 +189,10 @@ def test_help_shows_every_default_without_markup() -> None:
         text = p.format_help()
         assert "``" not in text and ":class:" not in text, name
         for action in p._actions:
-            if action.option_strings and action.default not in (None, False, [],
-                                                                 argparse.SUPPRESS) \
-                    and action.help and action.help is not argparse.SUPPRESS:
+            d = action.default
+            shown = not (d is None or d is False or d is argparse.SUPPRESS or d == [])
+            if action.option_strings and shown and action.help \
+                    and action.help is not argparse.SUPPRESS:
                 assert "default" in p._get_formatter()._get_help_string(action).lower(), \
                     (name, action.option_strings)
 

@@ -45,8 +45,14 @@ def _command(line: str) -> str:
 
 
 def _screen(text: str) -> str:
-    """What a terminal shows: progress-bar redraws (``\\r``) removed."""
-    return "".join(line.rsplit("\r", 1)[-1] for line in text.splitlines(keepends=True))
+    """``text`` without progress bars (tqdm's lines and their blank erasures)."""
+    kept = []
+    for line in text.splitlines(keepends=True):
+        line = line.rsplit("\r", 1)[-1]
+        if re.search(r"\d+%\|", line) or not line.strip():
+            continue
+        kept.append(line)
+    return "".join(kept)
 
 
 def _env() -> dict[str, str]:
@@ -97,7 +103,7 @@ def test_readme_commands(tmp_path: Path) -> None:
                     assert res.stdout == (tmp_path / "results" / "table.md").read_text()
                 nxt = found[k + 1] if k + 1 < len(found) else ("", "")
                 if len(commands) == 1 and nxt[0] == "text":
-                    assert _screen(res.stdout + res.stderr) == nxt[1], cmd
+                    assert res.stdout + _screen(res.stderr) == nxt[1], cmd
         finally:
             for proc in background:
                 proc.terminate()

@@ -57,8 +57,9 @@ class HelpFormatter(argparse.HelpFormatter):
         text = action.help or ""
         if "default" in text.lower() or not action.option_strings:
             return text
-        if action.default in (None, argparse.SUPPRESS, False, []) or \
-                isinstance(action, (argparse._HelpAction, argparse._VersionAction)):
+        d = action.default
+        if d is None or d is False or d is argparse.SUPPRESS or (isinstance(d, list) and not d) \
+                or isinstance(action, (argparse._HelpAction, argparse._VersionAction)):
             return text
         return f"{text} (default: %(default)s)"
 
