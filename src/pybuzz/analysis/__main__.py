@@ -40,7 +40,7 @@ def _window(text: str) -> tuple[float, float]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``python -m pybuzz.analysis``; returns the exit status."""
-    from ..cliutil import Parser, positive_float
+    from ..cliutil import Parser, positive_float  # noqa: I001 - the CLI helpers, lazily
 
     ap = Parser(prog="python -m pybuzz.analysis",
                 description="Cooperation table of fabric-transport flights.")
@@ -57,6 +57,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument("--csv", type=Path, default=None, help="also write the CSV table here")
     ap.add_argument("--plots", type=Path, default=None, help="write PNG figures to this directory")
     args = ap.parse_args(argv)
+    from ..cliutil import UsageError, check_output_dir, check_output_file
+
+    try:
+        if args.csv is not None:
+            check_output_file(str(args.csv), "--csv")
+        if args.plots is not None:
+            check_output_dir(str(args.plots), "--plots")
+    except UsageError as exc:
+        sys.stderr.write(f"python -m pybuzz.analysis: {exc}\n")
+        return 2
     results = {}
     for group in args.condition:
         if len(group) < 2:
