@@ -84,7 +84,7 @@ int main(int argc, char **argv) {
          "listener error stops processing");
   expect(strcmp(logbuf, "x=3 from 5|x=2 from 5|") == 0, "newest first, stopped after the failure");
   expect(bvm_msg_rejected(vm) == 1, "the truncated message was rejected first");
-  expect(strcmp(bvm_error_message(vm), "type mismatch: expected closure, got nil") == 0,
+  expect(strcmp(bvm_error_message(vm), "type mismatch: expected closure, got nil ('nothing' is not defined)") == 0,
          "listener error message");
   expect(bvm_process_in(vm) != BVM_OK, "process_in on an errored VM fails");
   expect(bvm_process_out(vm) != BVM_OK, "process_out on an errored VM fails");
