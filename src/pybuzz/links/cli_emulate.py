@@ -21,6 +21,8 @@ import sys
 import threading
 from typing import Any, List, Optional
 
+from ..cliutil import int_range, nonneg_float, port, positive_int
+
 __all__ = ["add_parser", "run"]
 
 logger = logging.getLogger(__name__)
@@ -43,19 +45,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                               epilog=_EPILOG,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("vehicle", choices=["crazyflie", "mavlink"], help="vehicle type to emulate")
-    p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
-    p.add_argument("--port", type=int, default=None,
+    p.add_argument("--count", type=positive_int, default=1, help="number of vehicles (default 1)")
+    p.add_argument("--port", type=port, default=None,
                    help="UDP port of vehicle 0; vehicle k uses port+k "
                         "(default 19850 crazyflie, 14560 mavlink)")
-    p.add_argument("--spacing", type=float, default=0.5,
+    p.add_argument("--spacing", type=nonneg_float, default=0.5,
                    help="vehicles start this far apart (m, default 0.5; crazyflies on the x "
                         "axis, copters to the east)")
-    p.add_argument("--protocol-version", type=int, default=None,
+    p.add_argument("--protocol-version", type=int_range(4, 12), default=None,
                    help="crazyflie: CRTP protocol version to report (4..12, default 12; "
                         "<= 8 makes cflib use legacy setpoint encodings)")
     p.add_argument("--deck", action="append", default=None, metavar="DECK",
                    help="crazyflie: fitted expansion deck(s) (default flow2; 'none' for none)")
-    p.add_argument("--system-id", type=int, default=None,
+    p.add_argument("--system-id", type=int_range(1, 255), default=None,
                    help="mavlink: system id of copter 0; copter k has id+k (default 1)")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT",
                    help="mavlink: home of copter 0 (degrees, metres above sea level; "
