@@ -108,7 +108,8 @@ def test_motion_commander_square_with_flow_deck() -> None:
             corners = []
             with MotionCommander(scf, default_height=0.4) as mc:
                 assert wait_for(lambda: abs(est.get("stateEstimate.z", 0) - 0.4) < 0.05, 3.0)
-                assert abs(est["range.zrange"] - 400) < 50
+                snap = dict(est)                    # one log packet: same instant
+                assert abs(snap["range.zrange"] - 1000 * snap["stateEstimate.z"]) < 5
                 for move in (mc.forward, mc.left, mc.back, mc.right):
                     move(0.5, velocity=0.5)
                     time.sleep(0.8)                 # settle, as the tutorials do
