@@ -4,8 +4,12 @@
   dynamics; reachable from cflib as ``emu://N`` (:func:`driver.register`,
   :func:`driver.attach`) or ``udp://127.0.0.1:19850+N``
   (:class:`UdpCrazyflieServer`);
+  with the memory subsystem (:mod:`.memory`), uploaded trajectories
+  (:mod:`.trajectory`) and expansion decks (:mod:`.decks`);
 * :class:`EmulatedCopter` — a MAVLink copter (ArduCopter-style GUIDED mode)
   on loopback UDP, using pymavlink's message classes.
+
+``pybuzz emulate crazyflie|mavlink`` serves both (see ``docs/emulators.md``).
 
 Nothing here imports cflib or pymavlink at module import time.
 """
