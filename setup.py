@@ -1,7 +1,12 @@
-"""Build the one C extension of PyBuzz, ``pybuzz._bvm``.
+"""Build the two C extensions of PyBuzz.
 
-It is compiled from the Cython wrapper ``src/pybuzz/_bvm.pyx`` and every C file
-of the virtual machine in ``csrc/bvm/`` (globbed, so new files are picked up).
+* ``pybuzz._bvm``: the Cython wrapper ``src/pybuzz/_bvm.pyx`` (with the swarm
+  hub's loop, ``src/pybuzz/_hubloop.pxi``) and every C file of the virtual
+  machine in ``csrc/bvm/`` (globbed, so new files are picked up); only the
+  module's init function is exported (``-fvisibility=hidden``);
+* ``pybuzz.hub._geometry``: the C kernel of the hub's neighbour search (pure
+  C, no VM calls).
+
 Set ``PYBUZZ_SANITIZE=1`` to build with AddressSanitizer and UBSan.
 """
 from __future__ import annotations
@@ -34,19 +39,9 @@ ext = Extension(
     "pybuzz._bvm",
     sources=["src/pybuzz/_bvm.pyx", *c_sources],
     include_dirs=["csrc/bvm"],
-    depends=headers,
-    extra_compile_args=compile_args,
-    extra_link_args=link_args,
-)
-
-# The swarm hub's loop.  It calls the VM through the symbols exported by
-# pybuzz._bvm (see src/pybuzz/hub/hub_api.h), so it has no C sources of its own.
-hub_ext = Extension(
-    "pybuzz.hub._hubloop",
-    sources=["src/pybuzz/hub/_hubloop.pyx"],
-    include_dirs=["csrc/bvm", "src/pybuzz/hub"],
-    depends=[*headers, "src/pybuzz/hub/hub_api.h"],
-    extra_compile_args=compile_args,
+    depends=[*headers, "src/pybuzz/_hubloop.pxi", "src/pybuzz/_bvm.pxd",
+             "src/pybuzz/cbvm.pxd"],
+    extra_compile_args=[*compile_args, "-fvisibility=hidden"],
     extra_link_args=link_args,
 )
 
@@ -65,11 +60,11 @@ setup(
     package_dir={"": "src", "pybuzz.buzz_scripts": "buzz_scripts"},
     include_package_data=False,
     package_data={
-        "pybuzz": ["py.typed", "stdlib/*.bzz", "*.pyi", "*.pyx", "*.pxd", "hub/*.pyx", "hub/*.h"],
+        "pybuzz": ["py.typed", "stdlib/*.bzz", "*.pyi", "*.pyx", "*.pxd", "*.pxi", "hub/*.pyx"],
         "pybuzz.buzz_scripts": ["*.bzz"],
     },
     ext_modules=cythonize(
-        [ext, hub_ext, geometry_ext],
+        [ext, geometry_ext],
         language_level=3,
         compiler_directives={"embedsignature": True},
     ),

@@ -1,4 +1,4 @@
-# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
 """Python binding of the Buzz virtual machine (``csrc/bvm``).
 
 :class:`BuzzVM` is one robot's VM.  Values cross the boundary as follows:
@@ -22,10 +22,13 @@ A ``BuzzVM`` is not thread-safe: the GIL is held while the VM runs.
 """
 cimport cython
 from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
-from libc.string cimport strlen
+from libc.stdlib cimport calloc, malloc, realloc, free
+from libc.string cimport memcpy, memset, strlen
+from libc.math cimport isfinite, isnan
 from cpython.mem cimport PyMem_Malloc, PyMem_Free
-from cpython.ref cimport PyObject
+from cpython.ref cimport PyObject, Py_INCREF
 from cpython.exc cimport PyErr_CheckSignals
+from cpython.tuple cimport PyTuple_New, PyTuple_SET_ITEM
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 from pybuzz.cbvm cimport *
@@ -1195,3 +1198,8 @@ class BuzzGlobals(collections.abc.MutableMapping):
 
     def __repr__(self):
         return f"BuzzGlobals({list(self)!r})"
+
+
+# The swarm hub's per-step loop (pybuzz.hub.CommHub) is part of this
+# extension, so that it calls the VM directly.
+include "_hubloop.pxi"

@@ -166,6 +166,8 @@ cdef extern from "bvm.h":
     # swarm runtime
     int bvm_neighbors_reset(bvm_vm *vm)
     int bvm_neighbor_add(bvm_vm *vm, uint16_t robot, float distance, float azimuth, float elevation)
+    int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *dist,
+                          const float *azi, const float *ele)
     int bvm_in_push(bvm_vm *vm, uint16_t sender, const uint8_t *msg, size_t len)
     int bvm_process_in(bvm_vm *vm)
     int bvm_process_out(bvm_vm *vm)

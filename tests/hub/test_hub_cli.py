@@ -152,9 +152,11 @@ def test_bad_hook_arguments_are_named_once(tmp_path):
     script = tmp_path / "g.bzz"
     script.write_text("function init() {}\nfunction step() { goto(1) }\n")
     rc, _, err = _run(str(script), "--robots", "3", "--steps", "4", "--no-progress")
-    assert rc == 0
-    assert err.splitlines()[0] == ("[R0-R2] step 1: goto(1): expected 2 or 3 numbers "
-                                   "(call ignored; further ones are not reported)")
+    # a bad hook call is a script error at the call, as under pybuzz fly
+    # (the robot I/O contract), reported once for the robots it hit
+    assert rc == 1
+    assert err.splitlines()[0] == (f"[R0-R2] step 1 (step): {script}:2:18: wrong number of "
+                                   "local variables: goto(1): expected 2 or 3 numbers")
 
 
 def test_report_and_globals(tmp_path):

@@ -416,8 +416,9 @@ def final_globals(hub: Any, names: Optional[Sequence[str]], builtin: Iterable[st
     """The reported global names and, per robot, ``{"robot": id, name: value}``.
 
     Without ``names``: every global that holds a number or a string in some
-    robot, except the built-ins (``builtin``)."""
-    skip = set(builtin) | {"id"}
+    robot, except the built-ins (``builtin``) and the sensor globals the host
+    publishes (``flying``, ``armed``)."""
+    skip = set(builtin) | {"id"} | set(SENSOR_GLOBALS)
     rows: list[dict[str, Any]] = []
     found: dict[str, None] = {}
     for rid, vm in zip(hub.ids, hub.vms):
@@ -515,7 +516,8 @@ def _simulate(args: argparse.Namespace, channel: Any, pos0: "NDArray[np.float64]
                 if cmds:
                     body.command(k, cmds)
                     if record:
-                        events.calls.extend((t + 1, rid, c.name, c.args) for c in cmds)
+                        events.calls.extend((t + 1, rid, name, tuple(a))
+                                            for name, a in hub.calls(rid))
             body.advance()
             traj[t + 1] = body.pos
             reporter.flush(hub.errors)

@@ -15,7 +15,7 @@ delivered this step -> process incoming messages -> ``pose`` global ->
 messages a robot sends in step *t* go to the robots in range of it in step
 *t* and, on a lossless zero-latency channel, are processed at step *t + 1*.
 
-The hot loop is :class:`pybuzz.hub._hubloop.HubLoop` (Cython, one C loop
+The hot loop is ``HubLoop`` of the VM extension (Cython, one C loop
 over the robots); neighbour pairs come from scipy's cKDTree, their rows and
 bearings from a C kernel (:mod:`pybuzz.hub._geometry`), and the channel is
 vectorised numpy.
@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..errors import BuzzError
 from ..loader import load_module
 from ..robot import HOOK_NAMES, Command, commands, hook_spec
-from . import _hubloop
+from .._bvm import HubLoop, Recorder
 from .channel import ChannelModel
 from .geometry import UNITS, NeighborGraph, neighbor_graph
 from .stats import HubStats
@@ -143,7 +143,7 @@ class CommHub:
         self.log = log
         self._robots: list[_Robot] = []
         self._by_id: dict[int, _Robot] = {}
-        self._loop = _hubloop.HubLoop()
+        self._loop = HubLoop()
         self._dirty = True
         self._in_flight: deque[Any] = deque()
         self._injected: list[tuple[int, int, bytes]] = []
@@ -209,7 +209,7 @@ class CommHub:
         rid = int(vm.robot_id)
         if rid in self._by_id:
             raise ValueError(f"robot id {rid} is already in the hub")
-        rec = _hubloop.Recorder(vm)
+        rec = Recorder(vm)
         rec.publish_pose = self.pose and "pose" in vm.module.names
         robot = _Robot(vm, rid, rec)
         self._robots.append(robot)
@@ -260,7 +260,7 @@ class CommHub:
                 vm.load(module)
             except BuzzError as exc:
                 # top level failed: keep the robot, failed
-                rec = _hubloop.Recorder(vm)
+                rec = Recorder(vm)
                 robot = _Robot(vm, rid, rec)
                 self._robots.append(robot)
                 self._by_id[rid] = robot
@@ -308,6 +308,11 @@ class CommHub:
     def outputs(self) -> dict[int, list[tuple[str, tuple[Any, ...]]]]:
         """The hook calls of the last step: ``{robot id: [(name, args), ...]}``."""
         return {r.id: list(r.recorder.calls) for r in self._robots}
+
+    def calls(self, robot_id: int) -> list[tuple[str, tuple[Any, ...]]]:
+        """Robot ``robot_id``'s hook calls in the last step, ``(name, args)``
+        as the script passed them (one row of :attr:`outputs`)."""
+        return list(self._by_id[robot_id].recorder.calls)
 
     def commands(self, robot_id: int) -> list[Command]:
         """The contract's :class:`~pybuzz.robot.Command` records of robot

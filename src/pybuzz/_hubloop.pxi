@@ -1,75 +1,40 @@
-# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
-"""C-level fast path of :class:`pybuzz.hub.CommHub`.
+# ------------------------------------------------------------ swarm hub loop
+# The C-level fast path of pybuzz.hub.CommHub.
+#
+# HubLoop runs one control step of every robot of the hub in one
+# C loop, in the per-step order of docs/hooks.md: for each robot, in hub order,
+#
+# 1. reset ``neighbors.poses`` and add every robot in range (with its distance,
+#    azimuth and elevation, already computed by the geometry/channel layer);
+# 2. push the messages delivered to it this step (each sender's messages in
+#    the order they were collected, senders in increasing id order);
+# 3. ``bvm_process_in`` (listeners run, stigmergy and membership update);
+# 4. the sensor globals (``pose``, ``flying``, ``armed``: the robot I/O contract);
+# 5. ``step()``;
+# 6. ``bvm_process_out`` (swarm-list timer);
+# 7. collect the outgoing queue into this step's Outbox within the
+#    per-robot packet budget.
+#
+# Messages are copied once per sender per step into the Outbox; a
+# later step fans them out to the receivers chosen at send time (the plan
+# attached with Outbox.plan).
+#
+# This file is part of the ``pybuzz._bvm`` extension (included at the end of
+# ``_bvm.pyx``): the hub calls the VM's C functions directly and enters and
+# leaves a BuzzVM through its own ``_begin`` / ``_end``, so there is
+# one boundary between Python and the VM.
 
-:class:`HubLoop` runs one control step of every robot of the hub in one
-C loop (reference 6.6): for each robot, in hub order,
-
-1. reset ``neighbors.poses`` and add every robot in range (with its distance,
-   azimuth and elevation, already computed by the geometry/channel layer);
-2. push the messages delivered to it this step (each sender's messages in
-   the order they were collected, senders in increasing id order);
-3. ``bvm_process_in`` (listeners run, stigmergy and membership update);
-4. the ``pose`` global (host sensor table, reference 7.4);
-5. ``step()``;
-6. ``bvm_process_out`` (swarm-list timer);
-7. collect the outgoing queue into this step's :class:`Outbox` within the
-   per-robot packet budget.
-
-Messages are copied once per sender per step into the :class:`Outbox`; a
-later step fans them out to the receivers chosen at send time (the plan
-attached with :meth:`Outbox.plan`).
-
-The VM functions are reached through the addresses exported by
-``pybuzz._bvm`` (see ``hub_api.h``), so the hub drives the very same VM code
-as :class:`pybuzz.BuzzVM`.
-"""
-cimport cython
-from libc.stdint cimport uint8_t, uint16_t, uint32_t, int32_t, int64_t, uint64_t
-from libc.stdlib cimport calloc, malloc, realloc, free
-from libc.string cimport memcpy, memset, strlen
-from libc.math cimport isfinite, isnan
-from cpython.ref cimport Py_INCREF
-from cpython.exc cimport PyErr_CheckSignals
-from cpython.tuple cimport PyTuple_New, PyTuple_SET_ITEM
-from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
-
-from pybuzz.cbvm cimport *
-from pybuzz._bvm cimport BuzzVM
-
-import ctypes
-
-import numpy as np
-
-import pybuzz._bvm as _bvm_module
-
-cdef extern from "hub_api.h":
-    int bvm_neighbors_set(bvm_vm *vm, uint32_t n, const uint16_t *ids, const float *dist,
-                          const float *azi, const float *ele) noexcept
-    const char *hub_api_names[]
-    size_t HUB_API_COUNT
-    void hub_api_set(size_t i, void *addr)
-    int hub_api_complete()
+cdef object _np_module = None
 
 
-def _bind_api():
-    """Fill the table of VM entry points from the loaded ``pybuzz._bvm``."""
-    cdef size_t i
-    cdef size_t addr
-    lib = ctypes.CDLL(_bvm_module.__file__)
-    for i in range(HUB_API_COUNT):
-        name = hub_api_names[i].decode("ascii")
-        try:
-            fn = getattr(lib, name)
-        except AttributeError:
-            raise ImportError(f"pybuzz._bvm does not export {name}; "
-                              "pybuzz.hub needs the VM's C symbols") from None
-        addr = <size_t>ctypes.cast(fn, ctypes.c_void_p).value
-        hub_api_set(i, <void *>addr)
-    if not hub_api_complete():
-        raise ImportError("pybuzz.hub: incomplete VM API table")
+cdef object _numpy():
+    """numpy, imported on first use (a lone BuzzVM does not need it)."""
+    global _np_module
+    if _np_module is None:
+        import numpy
+        _np_module = numpy
+    return _np_module
 
-
-_bind_api()
 
 # stages reported with errors
 STAGE_NEIGHBORS = "neighbors"
@@ -79,12 +44,6 @@ STAGE_POSE = "pose"
 STAGE_STEP = "step"
 STAGE_PROCESS_OUT = "process_out"
 STAGE_COLLECT = "collect"
-
-
-cdef inline double _now() noexcept nogil:
-    cdef timespec ts
-    clock_gettime(CLOCK_MONOTONIC, &ts)
-    return <double>ts.tv_sec + 1e-9 * <double>ts.tv_nsec
 
 
 # ------------------------------------------------------------ recorders
@@ -506,7 +465,7 @@ cdef class Outbox:
     def robot_ids(self):
         """Sender robot id of every row (numpy uint16 array)."""
         cdef int r
-        out = np.empty(self.nrows, dtype=np.uint16)
+        out = _numpy().empty(self.nrows, dtype=_numpy().uint16)
         cdef uint16_t[::1] o = out
         for r in range(self.nrows):
             o[r] = self.ids[r]
@@ -515,8 +474,8 @@ cdef class Outbox:
     def counts(self):
         """``(messages, bytes)`` sent by each row (two int64 arrays)."""
         cdef int r
-        nm = np.empty(self.nrows, dtype=np.int64)
-        nb = np.empty(self.nrows, dtype=np.int64)
+        nm = _numpy().empty(self.nrows, dtype=_numpy().int64)
+        nb = _numpy().empty(self.nrows, dtype=_numpy().int64)
         cdef int64_t[::1] a = nm
         cdef int64_t[::1] b = nb
         for r in range(self.nrows):
@@ -534,9 +493,9 @@ cdef class Outbox:
     def plan(self, ptr, src, keep, int64_t deliver_at):
         """Attach the receivers: row ``r`` receives the packets of sender rows
         ``src[ptr[r]:ptr[r+1]]`` for which ``keep`` is true."""
-        ptr = np.ascontiguousarray(ptr, dtype=np.int64)
-        src = np.ascontiguousarray(src, dtype=np.int32)
-        keep = np.ascontiguousarray(keep, dtype=np.uint8)
+        ptr = _numpy().ascontiguousarray(ptr, dtype=_numpy().int64)
+        src = _numpy().ascontiguousarray(src, dtype=_numpy().int32)
+        keep = _numpy().ascontiguousarray(keep, dtype=_numpy().uint8)
         cdef const int64_t[::1] p = ptr
         cdef const int32_t[::1] sr = src
         cdef Py_ssize_t r, e
@@ -586,14 +545,14 @@ cdef class Outbox:
         Slot ``k`` is robot ``ids[k]``; its row is -1 when that robot was not
         a sender of this outbox or when ``active[k]`` (bool array) is false.
         """
-        cdef const uint8_t[::1] act = np.ascontiguousarray(active, dtype=np.bool_).view(np.uint8)
+        cdef const uint8_t[::1] act = _numpy().ascontiguousarray(active, dtype=_numpy().bool_).view(_numpy().uint8)
         cdef Py_ssize_t n = ids.shape[0], k
         cdef int r
         cdef int32_t *lut
         cdef bint same = n == self.nrows
         if act.shape[0] != n:
             raise ValueError("active must have one flag per slot")
-        rows = np.empty(n, dtype=np.int32)
+        rows = _numpy().empty(n, dtype=_numpy().int32)
         cdef int32_t[::1] o = rows
         k = 0
         while same and k < n:
@@ -732,7 +691,7 @@ cdef class HubLoop:
     def active_flags(self):
         """Current active flag of each slot (bool array)."""
         cdef int k
-        out = np.zeros(self.n, dtype=bool)
+        out = _numpy().zeros(self.n, dtype=bool)
         for k in range(self.n):
             out[k] = self.active[k] != 0
         return out
@@ -794,7 +753,7 @@ cdef class HubLoop:
                  const float[::1] dist, const float[::1] azim, const float[::1] elev,
                  pose, Outbox inbox, inbox_rows, int64_t budget, bint have_vel=False,
                  bint have_status=False):
-        """Run one step of every active robot; returns the step's :class:`Outbox`.
+        """Run one step of every active robot; returns the step's Outbox.
 
         ``nb_ptr``/``nb_idx``: CSR over slots, row k = the slots robot k sees
         (in the order they are added); ``dist``/``azim``/``elev`` per entry.
@@ -872,7 +831,7 @@ cdef class HubLoop:
             pz = pose
         if have_in:
             in_rows = inbox_rows
-        t_start = _now()
+        t_start = _monotonic()
         for k in range(n):
             if (k & 255) == 255:
                 PyErr_CheckSignals()    # Ctrl-C between robots of a large swarm
@@ -918,15 +877,15 @@ cdef class HubLoop:
             bvm_prefetch_part(nxt, 1, 4)
             # 3. incoming messages (listeners run)
             rej0 = bvm_msg_rejected(vm)
-            t0 = _now()
+            t0 = _monotonic()
             bv._begin(True)          # the watchdog covers the whole robot step
             rc = bvm_process_in(vm)
             if not bv._end(rc):
-                vm_acc += _now() - t0
+                vm_acc += _monotonic() - t0
                 rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
                 self._fail(k, STAGE_PROCESS_IN, rc)
                 continue
-            t1 = _now()
+            t1 = _monotonic()
             vm_acc += t1 - t0
             rej_acc += <int64_t>(bvm_msg_rejected(vm) - rej0)
             # 4. host sensor globals
@@ -941,23 +900,23 @@ cdef class HubLoop:
                     continue
             bvm_prefetch_part(nxt, 2, 4)
             # 5. step()
-            t0 = _now()
+            t0 = _monotonic()
             bv._begin(False)
             rc = rec.step_name(vm)
             if rc == BVM_OK:
                 rc = _call_step(vm, rec.names[NAME_STEP], &rec.step_hint)
             if not bv._end(rc):
-                vm_acc += _now() - t0
+                vm_acc += _monotonic() - t0
                 self._fail(k, STAGE_STEP, rc)
                 continue
             # 6. outgoing processing (swarm-list timer)
             bv._begin(False)
             rc = bvm_process_out(vm)
             if not bv._end(rc):
-                vm_acc += _now() - t0
+                vm_acc += _monotonic() - t0
                 self._fail(k, STAGE_PROCESS_OUT, rc)
                 continue
-            vm_acc += _now() - t0
+            vm_acc += _monotonic() - t0
             bvm_prefetch_part(nxt, 3, 4)
             # 7. collect within the packet budget (2-byte id + (2-byte length + payload)*)
             used = 2
@@ -979,7 +938,7 @@ cdef class HubLoop:
             # (no explicit collection: the VM collects the neighbour tables,
             # pose and decoded messages the hub creates at its next host
             # entry, bvm_process_in / bvm_call, when its debt is due)
-        t1 = _now()
+        t1 = _monotonic()
         self.vm_time = vm_acc
         self.hub_time = (t1 - t_start) - vm_acc
         self.rejected = rej_acc
