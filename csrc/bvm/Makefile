@@ -41,20 +41,16 @@ $(LIB): $(OBJS)
 libbvm.a: $(LIB)
 	cp $(LIB) libbvm.a
 
-# Tools link the whole archive plus weak stubs for library parts that may
-# not exist yet (strong definitions in the archive win).
-$(BUILD)/stubs.o: $(TOOLS)/stubs.c $(HDRS) | $(BUILD)
-	$(CC) $(ALL_CFLAGS) -I. -c $< -o $@
-
-$(TOOLS)/bvmrun$(SUFFIX): $(TOOLS)/bvmrun.c $(LIB) $(BUILD)/stubs.o
-	$(CC) $(ALL_CFLAGS) -I. $< $(BUILD)/stubs.o -Wl,--whole-archive $(LIB) -Wl,--no-whole-archive $(LDFLAGS_SAN) -lm -o $@
+# Tools link the whole archive (every module of the VM, as the extension has).
+$(TOOLS)/bvmrun$(SUFFIX): $(TOOLS)/bvmrun.c $(LIB)
+	$(CC) $(ALL_CFLAGS) -I. $< -Wl,--whole-archive $(LIB) -Wl,--no-whole-archive $(LDFLAGS_SAN) -lm -o $@
 
 HAVE_CLANG := $(shell command -v clang 2>/dev/null)
-fuzz: $(LIB) $(BUILD)/stubs.o
+fuzz: $(LIB)
 ifneq ($(HAVE_CLANG),)
-	clang -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -DBVM_LIBFUZZER -I. $(TOOLS)/fuzz_module.c $(SRCS) $(TOOLS)/stubs.c -lm -o $(TOOLS)/fuzz_module
+	clang -std=c11 -O1 -g -fsanitize=fuzzer,address,undefined -DBVM_LIBFUZZER -I. $(TOOLS)/fuzz_module.c $(SRCS) -lm -o $(TOOLS)/fuzz_module
 else
-	$(CC) $(ALL_CFLAGS) -I. $(TOOLS)/fuzz_module.c $(BUILD)/stubs.o -Wl,--whole-archive $(LIB) -Wl,--no-whole-archive $(LDFLAGS_SAN) -lm -o $(TOOLS)/fuzz_module
+	$(CC) $(ALL_CFLAGS) -I. $(TOOLS)/fuzz_module.c -Wl,--whole-archive $(LIB) -Wl,--no-whole-archive $(LDFLAGS_SAN) -lm -o $(TOOLS)/fuzz_module
 endif
 
 test: all

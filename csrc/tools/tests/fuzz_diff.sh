@@ -12,9 +12,9 @@ ITERS=$1; SEED=$2; shift 2
 TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 make -s -C "$BVM" >/dev/null
-make -s -C "$BVM" CFLAGS=-DBVM_NO_SUPERINSTR BUILD=build-nosi SUFFIX=-nosi build-nosi/libbvm.a build-nosi/stubs.o >/dev/null
+make -s -C "$BVM" CFLAGS=-DBVM_NO_SUPERINSTR BUILD=build-nosi SUFFIX=-nosi build-nosi/libbvm.a >/dev/null
 for v in build build-nosi; do
-  cc -std=c11 -O2 -I"$BVM" "$HERE/../fuzz_module.c" "$BVM/$v/stubs.o" -Wl,--whole-archive \
+  cc -std=c11 -O2 -I"$BVM" "$HERE/../fuzz_module.c" -Wl,--whole-archive \
     "$BVM/$v/libbvm.a" -Wl,--no-whole-archive -lm -o "$TMP/fz-$v"
   mkdir "$TMP/$v"
   for f in "$@"; do cp "$f" "$TMP/$v/"; done

@@ -36,7 +36,7 @@ echo "scripts: $((n-fail))/$n passed"
 if python3 "$HERE/test_verify.py" "$BVMRUN"; then :; else fail=$((fail+1)); fi
 CC=${CC:-cc}
 if $CC -std=c11 -O1 -g -Wall -Wextra -Wpedantic -Werror ${TEST_CFLAGS:-} -I"$BVMDIR" "$HERE/test_core.c" \
-    "$ROOT/csrc/tools/stubs.c" -Wl,--whole-archive "$BVMDIR/${BVMLIB:-build/libbvm.a}" -Wl,--no-whole-archive -lm \
+    -Wl,--whole-archive "$BVMDIR/${BVMLIB:-build/libbvm.a}" -Wl,--no-whole-archive -lm \
     -o "$TMP/test_core"; then
   "$TMP/test_core" "$TMP" || fail=$((fail+1))
 else

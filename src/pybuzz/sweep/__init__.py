@@ -1,8 +1,8 @@
 """Parameter sweeps and Monte-Carlo studies of the experiments, on Dask.
 
 >>> import pybuzz
->>> res = pybuzz.sweep("sweep.toml", out="results/")          # doctest: +SKIP
->>> res = pybuzz.sweep(cfg, client=distributed.Client("tcp://head:8786"))  # doctest: +SKIP
+>>> res = pybuzz.run_sweep("sweep.toml", out="results/")          # doctest: +SKIP
+>>> res = pybuzz.run_sweep(cfg, client=distributed.Client("tcp://head:8786"))  # doctest: +SKIP
 
 * :mod:`.config` -- the sweep file (TOML), validated before anything runs;
 * :mod:`.experiments` -- name -> config dataclass, run function, metrics;
@@ -15,14 +15,10 @@
 dask, pandas and pyarrow are optional (``pip install 'pybuzz[dist]'``):
 without them the sweep runs on a process pool and writes CSV.
 
-``pybuzz.sweep`` is this package, and the package is callable:
-``pybuzz.sweep(config, client=None, out=...)`` calls :func:`sweep`, while
-``pybuzz.sweep.load``, ``import pybuzz.sweep as sw`` etc. work as usual.
+``pybuzz.run_sweep`` is :func:`sweep`; ``pybuzz.sweep`` is this package.
 """
 from __future__ import annotations
 
-import sys
-import types
 from typing import Any
 
 from .config import SweepConfig, SweepConfigError, derive_seed, from_dict, load
@@ -38,15 +34,3 @@ def write_report(directory: Any, **kwargs: Any) -> Any:
     from .report import write_report as _write
 
     return _write(directory, **kwargs)
-
-
-class _CallableModule(types.ModuleType):
-    """The package's type: calling the package calls :func:`sweep`."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> SweepResult:
-        return sweep(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
-#: the package itself (``pybuzz._LAZY["sweep"]`` resolves to it)
-_self = sys.modules[__name__]
