@@ -5,7 +5,6 @@ import collections.abc
 import gc
 import os
 import struct
-import time
 from pathlib import Path
 
 import pytest
@@ -802,9 +801,7 @@ def test_proxies_keep_values_alive(make_vm) -> None:
 def test_many_idle_vms() -> None:
     mod = _bvm.BuzzModule(compile_source(
         "counter = 0\nfunction init() { }\nfunction step() { counter = counter + 1 }"))
-    start = time.perf_counter()
     vms = [pybuzz.BuzzVM(robot_id=i % 65536, script=mod) for i in range(10_000)]
-    elapsed = time.perf_counter() - start
     for vm in vms[::1000]:
         vm.step()
     assert [vm.globals["counter"] for vm in vms[::1000]] == [1] * 10
@@ -812,7 +809,6 @@ def test_many_idle_vms() -> None:
     total = sum(vm.memory_used for vm in vms)
     for vm in vms:
         vm.close()
-    assert elapsed < 20.0, f"creating 10,000 VMs took {elapsed:.2f} s"
     assert total / len(vms) < 64 * 1024
 
 

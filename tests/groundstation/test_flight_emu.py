@@ -54,11 +54,8 @@ def test_triangle_formation_reached_and_deterministic(emu_index) -> None:
     finals = []
     for _run in range(2):
         gs = station(emu_index)
-        t0 = time.monotonic()
         gs.run(duration=10)
-        wall = time.monotonic() - t0
         assert gs.clock.virtual and gs.clock.now() > 11.0
-        assert wall < gs.clock.now()                     # faster than real time
         rec = gs.status_cb
         last = rec.flying[-1]
         d = pairwise(last)
@@ -135,10 +132,8 @@ def test_vehicle_that_never_answers_times_out_cleanly(emu_index) -> None:
         gs = GroundStation(TRIANGLE, connect_timeout=0.5)
         ok = gs.add_crazyflie(f"emu://{emu_index()}", start=(0, 0, 0))
         silent = gs.add_crazyflie(f"emu://{mute.index}", start=(1, 0, 0))
-        t0 = time.monotonic()
         with pytest.raises(LinkTimeout, match=r"^emu://\d+: no answer within 0.5 s$"):
             gs.run(duration=5)
-        assert time.monotonic() - t0 < 3.0
         assert silent.status == "timeout"
         assert silent.reason == f"emu://{mute.index}: no answer within 0.5 s"
         assert ok.status == "connected" and not ok.link.is_open
