@@ -7,9 +7,10 @@
 
 One fixed-rate loop (``rate_hz``) does, every tick:
 
-1. **sense** -- positions from the motion-capture frames (unlabeled markers
-   given identities by :class:`~pybuzz.groundstation.mocap.MarkerTracker`),
-   or from the links' telemetry (MAVLink, full-connect Crazyflies); an
+1. **sense** -- :class:`~pybuzz.groundstation.localisation.Localisation`:
+   positions from the motion-capture frames (unlabeled markers given
+   identities by :class:`~pybuzz.groundstation.mocap.MarkerTracker`), or
+   from the links' telemetry (MAVLink, full-connect Crazyflies); an
    ``emu://`` Crazyflie created here is seen through a simulated mocap of
    its emulator;
 2. **check** -- per vehicle: link lost, stale telemetry, low battery,
@@ -67,7 +68,8 @@ from ..links.base import Link, LinkError
 from ..loader import load_module
 from ..robot import Command
 from .clock import Clock, VirtualClock, WallClock
-from .mocap import COASTING, LOST, TRACKING, IdentityLost, MarkerTracker, SimulatedMocap
+from .localisation import Localisation
+from .mocap import IdentityLost, MarkerTracker
 from .safety import SafetyConfig, SafetyFilter
 
 __all__ = ["GroundStation", "Vehicle", "VehicleStatus", "FlightReport", "GroundStationError"]
@@ -344,15 +346,17 @@ class GroundStation:
         self.mocap = mocap
         self.mocap_gate = float(mocap_gate)
         self.mocap_max_missing = int(mocap_max_missing)
+        #: where each vehicle is (motion capture or telemetry)
+        self.localisation = Localisation(mocap, gate=mocap_gate, max_missing=mocap_max_missing,
+                                         noise=mocap_noise)
+        #: the simulated mocap of the station's emulators (``hide`` a marker...)
+        self.sim_mocap = self.localisation.sim_mocap
         self.on_identity_lost = on_identity_lost
         self.channel = channel
         self.status_cb = status
         self.log = log
         self.vm_kwargs = dict(vm_kwargs or {})
         self.vehicles: List[Vehicle] = []
-        self.sim_mocap = SimulatedMocap([], noise=mocap_noise)
-        self.tracker: Optional[MarkerTracker] = None
-        self._tracked: List[Vehicle] = []
         self.hub: Any = None
         self.ticks = 0
         self.phase = "idle"           # idle, connected, takeoff, flying, landing, closed
@@ -434,7 +438,7 @@ class GroundStation:
         v = Vehicle(rid, uri, "crazyflie", link, st, source, emulator, owns)
         if emulator is not None and self.mocap is None:
             em = emulator
-            v.mocap_index = self.sim_mocap.add(lambda: em.position)
+            v.mocap_index = self.localisation.add_emulator(lambda: em.position)
         return self._add(v)
 
     def add_mavlink(self, uri: str, *, robot_id: Optional[int] = None,
@@ -570,14 +574,13 @@ class GroundStation:
                 time.sleep(0.01)
 
     def _setup_tracker(self) -> None:
-        tracked = [v for v in self.vehicles if v.source == "mocap" and v.status == CONNECTED]
-        if not tracked:
-            return
-        self.tracker = MarkerTracker([v.start for v in tracked], [v.name for v in tracked],
-                                     gate=self.mocap_gate,
-                                     start_gate=max(0.3, 2 * self.mocap_gate),
-                                     max_missing=self.mocap_max_missing, on_lost="flag")
-        self._tracked = tracked
+        self.localisation.start([v for v in self.vehicles
+                                 if v.source == "mocap" and v.status == CONNECTED])
+
+    @property
+    def tracker(self) -> Optional[MarkerTracker]:
+        """The marker tracker of the mocap-localised vehicles (None: none)."""
+        return self.localisation.tracker
 
     def _setup_hub(self) -> None:
         from .._bvm import BuzzVM
@@ -620,61 +623,13 @@ class GroundStation:
         return lambda line: logger.info("[R%d] %s", rid, line)
 
     # ------------------------------------------------------------------ sensing
-    def _mocap_frame(self, t: float) -> NDArray[np.float64]:
-        parts = []
-        if self.mocap is not None:
-            src = self.mocap
-            frame = src.frame(t) if hasattr(src, "frame") else src(t)
-            parts.append(np.asarray(frame, dtype=float).reshape(-1, 3))
-        if self.sim_mocap.sources:
-            parts.append(self.sim_mocap.frame(t))
-        return np.vstack(parts) if parts else np.empty((0, 3))
-
     def _sense(self) -> None:
         assert self.clock is not None
-        now = self.clock.now()
-        wall = now
-        if self.tracker is not None:
-            before = self.tracker.status
-            self.tracker.update(self._mocap_frame(now), now)
-            for k, v in enumerate(self._tracked):
-                tr = self.tracker.tracks[k]
-                v.identity = tr.status
-                if tr.status in (TRACKING, COASTING):
-                    assert tr.position is not None
-                    v.position = tr.position.copy()
-                    v.velocity = tr.velocity.copy()
-                    if tr.status == TRACKING:
-                        v.last_update = wall
-                else:
-                    v.position = np.full(3, np.nan)
-                if tr.status == LOST and before[k] != LOST:
-                    self._identity_lost(v)
-        for v in self.vehicles:
-            if v.link is None or not v.link.is_open:
-                continue
-            if v.source == "link":
-                try:
-                    st = v.link.state
-                except LinkError:
-                    continue
-                if st.timestamp > 0:
-                    v.position = np.asarray(st.position, dtype=float).copy()
-                    v.velocity = np.asarray(st.velocity, dtype=float).copy()
-                    v.yaw = float(st.yaw)
-                    # new telemetry, measured on the loop's clock; a NaN position
-                    # is no position: it does not refresh the link timeout (the
-                    # vehicle lands if it lasts)
-                    if not np.all(np.isfinite(v.position)):
-                        v.position = np.full(3, np.nan)
-                    elif st.timestamp != v.last_stamp:
-                        v.last_stamp = st.timestamp
-                        v.last_update = now
-            elif v.emulator is not None:
-                v.yaw = float(v.emulator.body.yaw)
+        for v in self.localisation.update(self.vehicles, self.clock.now()):
+            self._identity_lost(v)
 
     def _identity_lost(self, v: Vehicle) -> None:
-        err = IdentityLost(self._tracked.index(v), v.name, self.mocap_max_missing + 1)
+        err = IdentityLost(self.localisation.tracked.index(v), v.name, self.mocap_max_missing + 1)
         policy = self.on_identity_lost
         if policy == "raise":
             self._pending_error = err
