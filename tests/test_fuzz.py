@@ -14,7 +14,7 @@
     ``clone``;
 (e) ``string.sub/length/toint/tofloat/concat`` agree with a model built on the
     C library's ``strtol``/``strtof``;
-(f) the six comparison operators agree with the three-way ``cmp`` of 3.5 over
+(f) the six comparison operators agree with the three-way ``cmp`` over
     nil, numbers, strings and tables;
 (g) float literals are rounded to the nearest float32 exactly like ``strtof``
     (no double rounding through a Python float).
@@ -53,7 +53,7 @@ SEED_CASES = ["ex07_table_keys", "ex09_capture_by_value", "ex10_self_binding", "
               "ex13_math", "ex15_swarm_single", "ex22_closures_misc", "ex23_constructor",
               "ex24_stigmergy_single", "lib_queue", "lib_table", "rec_mutual_hoisted", "stmt_for",
               "closure_nested_transitive", "arith_modulo", "bitwise_ops", "table_negative_int_buckets",
-              "string_sub", "math_rng_sequences", "scope_toplevel_block_var_b11"]
+              "string_sub", "math_rng_sequences", "scope_toplevel_block_var"]
 
 MAGIC = b"\x89BZC"
 
@@ -547,11 +547,11 @@ def test_model_examples() -> None:
 
 
 # ------------------------------------------- (d) table operations property
-# A model of the reference's table (section 3.7): 10 buckets visited in order,
+# A model of upstream's table order: 10 buckets visited in order,
 # insertion order inside a bucket, overwrite = remove + append with the new key
 # object, int and float keys with equal values are one entry, string keys are
 # distinct from numbers and land in bucket (string id mod 10), where string ids
-# follow the order of first appearance in the program (5.8).
+# follow the order of first appearance in the program.
 TableKey = Union[int, float, str]
 
 
@@ -748,7 +748,7 @@ def test_string_functions_match_c_library(items: list[tuple[str, int, Optional[i
 
 
 # ------------------------------------------------------ (f) comparisons
-# cmp of section 3.5: nil smallest; numbers numerically (mixed via float32);
+# upstream's cmp: nil smallest; numbers numerically (mixed via float32);
 # strings byte-wise; a string against a number through the number's %d / %f
 # text; a table greater than every other non-nil value.
 Operand = tuple  # ("nil",) | ("int", v) | ("float", text, f32) | ("str", s) | ("table",)

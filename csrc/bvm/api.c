@@ -212,13 +212,13 @@ int bvm_load(bvm_vm *vm, bvm_module *m) {
     vm->kstr[i] = BVMV_NIL;
     vm->gcache[i] = vm->fcache[i] = 0;
   }
-  /* 1. module strings, in module order (5.8 step 1) */
+  /* 1. module strings, in module order (upstream's order) */
   for (i = 0; i < m->nstrings; i++) {
     bvm_str *s = bvmS_intern(vm, m->str[i], m->strlen[i], 1);
     if (s == NULL) goto fail;
     vm->kstr[i] = bvmS_val(s);
   }
-  /* 2. hoisting (2.4) */
+  /* 2. hoisting of named functions */
   for (i = 0; i < m->nhoist; i++) {
     const bvm_funcdesc *fd = &m->funcs[m->hoist[i].func];
     bvm_closure *c = bvmF_new(vm, 0, m->hoist[i].func, BVMV_NIL, (uint16_t)(fd->ncaptured - 1));
@@ -226,7 +226,7 @@ int bvm_load(bvm_vm *vm, bvm_module *m) {
     if (bvmH_set(vm, vm->globals, vm->kstr[m->hoist[i].name], bvmF_val(c)) != BVM_OK) goto fail;
   }
   vm->state = BVM_STATE_READY;
-  /* 3. built-in globals (5.8 step 2) */
+  /* 3. built-in globals (upstream's runtime names, in its order) */
   rc = bvm_lib_open(vm);
   if (rc != BVM_OK || vm->err_code != BVM_OK) {
     if (vm->err_code == BVM_OK) bvmE_raise(vm, BVM_ERR_HOST, "opening the library failed");

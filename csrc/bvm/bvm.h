@@ -64,7 +64,7 @@ typedef enum {
 
 /* Error codes.  The message of an error always starts with the code's
  * description (bvm_error_desc) followed by ": " and a detail, as in the
- * reference (section 7.6), e.g. "type mismatch: expected table, got integer". */
+ * upstream VM, e.g. "type mismatch: expected table, got integer". */
 typedef enum {
   BVM_OK = 0,        /* "none" */
   BVM_ERR_INSTR,     /* "unknown instruction" */
@@ -110,8 +110,8 @@ void bvm_free(bvm_vm *vm);
 uint16_t bvm_robot_id(const bvm_vm *vm);
 
 /* Load a module: interns its strings (in order), hoists its named functions,
- * then creates the built-in globals of the reference (section 5.1, in the
- * registration order of 5.8) -- id, type, int, ..., math, string, io, swarm,
+ * then creates the built-in globals of upstream Buzz (in the
+ * upstream's registration order) -- id, type, int, ..., math, string, io, swarm,
  * neighbors, stigmergy -- and seeds math.rng from the clock.  The VM keeps a
  * reference to the module.  A VM loads one module in its lifetime. */
 int bvm_load(bvm_vm *vm, bvm_module *m);
@@ -184,27 +184,27 @@ bvm_type bvm_typeof(bvm_value v);
 int32_t bvm_int_of(bvm_value v);     /* requires BVM_TINT */
 float bvm_float_of(bvm_value v);     /* requires BVM_TFLOAT */
 int bvm_truthy(bvm_value v);         /* false only for nil and integer 0 */
-/* Three-way comparison of the reference (section 3.5), with B5 fixed:
+/* Three-way comparison of upstream Buzz, with docs/compatibility.md CLOSURE-CMP:
  * closures/userdata compare by identity (-1/1 by address otherwise). */
 int bvm_compare(bvm_vm *vm, bvm_value a, bvm_value b);
 int bvm_equal(bvm_vm *vm, bvm_value a, bvm_value b); /* cmp == 0 */
 
 /* Strings: interned; identifiers are 32-bit and assigned in registration
- * order (reference 5.8).  Returns nil (and raises BVM_ERR_MEMORY) on
+ * order (upstream's string identifiers).  Returns nil (and raises BVM_ERR_MEMORY) on
  * failure.  NUL bytes are not allowed (BVM_ERR_TYPE). */
 bvm_value bvm_string(bvm_vm *vm, const char *s, size_t len);
 bvm_value bvm_cstring(bvm_vm *vm, const char *s);
 const char *bvm_string_data(bvm_value s, size_t *len);  /* NUL terminated */
 uint32_t bvm_string_id(bvm_value s);
 
-/* Tables (reference 3.7): keys are int, float or string; int and float keys
+/* Tables (upstream's bucket and insertion order): keys are int, float or string; int and float keys
  * with equal value are one entry; iteration visits 10 buckets in order and
  * entries in insertion order inside a bucket. */
 bvm_value bvm_table_new(bvm_vm *vm);
 /* A new table for about n entries (a size hint: up to 8 entries are then
  * stored in the table's own allocation; any number can be stored). */
 bvm_value bvm_table_new_sized(bvm_vm *vm, uint32_t n);
-/* t[k] = v; v nil deletes; a closure value is stored bound to t (3.8).
+/* t[k] = v; v nil deletes; a closure value is stored bound to t (self = t).
  * Errors: non-table t, invalid key. */
 int bvm_table_put(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 /* Like bvm_table_put but stores a closure as it is (no self binding), as
@@ -221,7 +221,7 @@ int bvm_table_put_hint(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v, uint32
 int bvm_table_put_field(bvm_vm *vm, bvm_value t, const char *field, bvm_value v);
 bvm_value bvm_table_get_field(bvm_vm *vm, bvm_value t, const char *field); /* nil if missing */
 uint32_t bvm_table_size(bvm_value t);
-/* Snapshot of the entries in iteration order (reference 3.7, B28): fills
+/* Snapshot of the entries in iteration order (docs/compatibility.md ITER-SNAPSHOT): fills
  * keys/vals (each of capacity bvm_table_size(t)); returns the count.  The
  * snapshot makes iteration safe against modification by callbacks. */
 uint32_t bvm_table_entries(bvm_value t, bvm_value *keys, bvm_value *vals, uint32_t cap);
@@ -230,10 +230,10 @@ uint32_t bvm_table_entries(bvm_value t, bvm_value *keys, bvm_value *vals, uint32
 typedef int (*bvm_native_fn)(bvm_vm *vm, void *ud, bvm_value self,
                              int argc, const bvm_value *argv, bvm_value *ret);
 /* A native closure (self nil).  Each call of the same (fn, ud) pair returns
- * a closure for the same native-list entry (registered once, B37).  The
+ * a closure for the same native-list entry (registered once, NATIVE-DEDUP).  The
  * name is used in error reports and printing. */
 bvm_value bvm_native(bvm_vm *vm, const char *name, bvm_native_fn fn, void *ud);
-/* Register a native as a global (host names, reference 5.8 step 3). */
+/* Register a native as a global (host names, registered after the runtime's own). */
 int bvm_register(bvm_vm *vm, const char *name, bvm_native_fn fn, void *ud);
 int bvm_closure_is_native(bvm_value c);
 bvm_value bvm_closure_self(bvm_value c);
@@ -257,7 +257,7 @@ bvm_value bvm_globals_table(bvm_vm *vm);
 /* ---------------------------------------------------------------- calls */
 /* Call a closure (script or native) with arguments; *ret receives the
  * result (nil if none; ret may be NULL).  Re-entrant: natives may call back
- * into script code.  A DONE VM is set READY first (reference 7.5). */
+ * into script code.  A DONE VM is set READY first, as upstream does. */
 int bvm_call(bvm_vm *vm, bvm_value closure, int argc, const bvm_value *argv, bvm_value *ret);
 /* Call the global `name`; nil -> "type mismatch: cannot find function
  * 'name()'", non-closure -> "type mismatch: function 'name()': expected
@@ -272,7 +272,7 @@ bvm_value bvm_ref_get(bvm_vm *vm, int32_t ref);
 void bvm_unref(bvm_vm *vm, int32_t ref);
 
 /* ------------------------------------------------------------ printing */
-/* Format a value exactly as the reference runner's log prints it (3.10).
+/* Format a value exactly as the reference runner's log prints it.
  * Returns the length that would have been written (snprintf semantics). */
 int bvm_format_value(bvm_vm *vm, bvm_value v, char *buf, size_t n);
 /* Output of the built-in `log` (registered by bvm_open_log): each call
@@ -307,13 +307,13 @@ void bvm_mark(bvm_vm *vm, bvm_value v);
 void *bvm_alloc(bvm_vm *vm, void *ptr, size_t osize, size_t nsize);
 
 /* --------------------------------------------------------- swarm runtime */
-/* The per-step life cycle of a robot (reference 6.6), driven by the host:
+/* The per-step life cycle of a robot (as upstream's hosts run it), driven by the host:
  *   bvm_neighbors_reset; bvm_neighbor_add for each robot in range;
  *   bvm_in_push for each received message; bvm_process_in (listeners run,
  *   stigmergy and membership update); host sensor globals; bvm_call_name
  *   "step"; bvm_process_out (swarm-list timer); then bvm_out_peek/bvm_out_pop
  *   until empty or the radio budget is used.
- * Messages use the reference's wire encoding (6.5.1, 6.5.2). */
+ * Messages use the reference's wire encoding. */
 int bvm_neighbors_reset(bvm_vm *vm);
 int bvm_neighbor_add(bvm_vm *vm, uint16_t robot, float distance, float azimuth, float elevation);
 /* Append a received message (copied) with its sender's id.  Never fails on

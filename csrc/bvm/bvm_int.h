@@ -357,7 +357,7 @@ size_t bvmH_memsize(const bvm_table *t);
 
 /* ---------------------------------------------------------- closures */
 bvm_closure *bvmF_new(bvm_vm *vm, int native, uint32_t idx, bvm_value self, uint16_t nenv);
-/* Copy of c with self replaced (storing into a table, 3.8). */
+/* Copy of c with self replaced (storing into a table). */
 bvm_closure *bvmF_rebind(bvm_vm *vm, const bvm_closure *c, bvm_value self);
 size_t bvmF_size(int native, uint16_t nenv);
 /* Native-list index of (fn, ud), registering it once; -1 on error. */
@@ -414,8 +414,8 @@ int bvmM_position(const bvm_module *m, uint32_t off, const char **file, uint32_t
                   uint32_t *col);
 
 /* ----------------------------------------------------- interpreter */
-/* Three-way comparison of reference 3.5.  Returns -1, 0, 1 or
- * BVMV_UNORDERED (B5 fix): two values that are different and have no
+/* Three-way comparison of upstream Buzz.  Returns -1, 0, 1 or
+ * BVMV_UNORDERED (CLOSURE-CMP fix): two values that are different and have no
  * defined order (closure with closure, number, string or userdata;
  * userdata with number or string).  Such pairs are unequal (== gives 0,
  * != gives 1) and every ordering operator (< <= > >=) gives 0. */
@@ -443,7 +443,7 @@ int64_t bvmV_pushroots(bvm_vm *vm, const bvm_value *vals, uint32_t n);
 void bvmV_poproots(bvm_vm *vm, int64_t idx);
 
 /* ------------------------------------------------------------ print */
-/* Append-format a value as log prints it (3.10); snprintf semantics. */
+/* Append-format a value as log prints it; snprintf semantics. */
 int bvmP_format(bvm_value v, const bvm_module *m, char *buf, size_t n);
 
 /* Provided by the library (lib.h); called by bvm_load. */

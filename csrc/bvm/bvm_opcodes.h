@@ -50,7 +50,7 @@
   X(BNOT,    NONE,  1, 1) /* !a (one's complement)                          */ \
   X(SHL,     NONE,  2, 1) /* a << (b & 31)                                  */ \
   X(SHR,     NONE,  2, 1) /* a >> (b & 31), arithmetic                      */ \
-  X(EQ,      NONE,  2, 1) /* a == b -> 1/0 (three-way cmp, reference 3.5)   */ \
+  X(EQ,      NONE,  2, 1) /* a == b -> 1/0 (three-way cmp, as upstream)     */ \
   X(NEQ,     NONE,  2, 1) /* a != b                                         */ \
   X(LT,      NONE,  2, 1) /* a <  b                                         */ \
   X(LTE,     NONE,  2, 1) /* a <= b                                         */ \

@@ -3,9 +3,9 @@
  * userdata.
  *
  * A script closure is (function index, self, captured slots 1..ncaptured-1)
- * copied at creation (capture by value, 4.4).  Storing a closure into a
- * table stores a new closure object with self = that table (3.8).  Natives
- * are registered once per (fn, ud) pair (B37); a native closure carries a
+ * copied at creation (capture by value).  Storing a closure into a
+ * table stores a new closure object with self = that table.  Natives
+ * are registered once per (fn, ud) pair (NATIVE-DEDUP); a native closure carries a
  * self as well.
  */
 #include <string.h>

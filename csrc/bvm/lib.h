@@ -1,9 +1,9 @@
 /*
- * lib.h -- the built-in library of the Buzz VM (reference section 5), written
+ * lib.h -- the built-in library of the Buzz VM (upstream's library), written
  * as natives against the public API of bvm.h (like Lua's lbaselib over lua.h).
  *
- * bvm_lib_open() creates every built-in global of section 5.1, registering
- * the names in exactly the order of section 5.8 step 2 (this order decides the
+ * bvm_lib_open() creates every built-in global of upstream Buzz, registering
+ * the names in exactly upstream's order (this order decides the
  * string identifiers and therefore the table iteration order):
  *
  *   get filter kin nonkin foreach map reduce count broadcast listen ignore
@@ -83,7 +83,7 @@ lib_state *lib_get(bvm_vm *vm);
 void lib_roots_push(bvm_vm *vm, lib_roots *r, bvm_value *vals, uint32_t n);
 void lib_roots_pop(bvm_vm *vm, lib_roots *r);
 
-/* Intern `name` as a permanent string (5.8) and return it; nil on error. */
+/* Intern `name` as a permanent string and return it; nil on error. */
 bvm_value lib_name(bvm_vm *vm, const char *name);
 /* Intern a NULL-terminated list of names in order. */
 int lib_names(bvm_vm *vm, const char *const *names);

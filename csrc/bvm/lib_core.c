@@ -1,12 +1,12 @@
 /*
- * lib_core.c -- the core functions of reference 5.2: type int float clone
+ * lib_core.c -- the core functions of upstream Buzz: type int float clone
  * size foreach map reduce filter isnil isint isfloat isstring istable
  * isclosure isuserdata.
  *
  * foreach/map/reduce/filter iterate a snapshot of the table taken at the
- * start (B28) in iteration order (3.7) and call native callbacks exactly like
- * script ones (B45 fixed, bvm_call).  clone() preserves sharing and cycles
- * (B34 fixed).
+ * start (ITER-SNAPSHOT) in iteration order and call native callbacks exactly like
+ * script ones (NATIVE-CALLBACK fixed, bvm_call).  clone() preserves sharing and cycles
+ * (CLONE-CYCLES fixed).
  */
 #include <string.h>
 

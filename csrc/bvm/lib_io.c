@@ -1,6 +1,6 @@
 /*
- * lib_io.c -- the io table of reference 5.6: fopen fclose fsize fforeach
- * fwrite errno error_message.  B26 fixed: errno/error_message are reset to
+ * lib_io.c -- the io table of upstream Buzz: fopen fclose fsize fforeach
+ * fwrite errno error_message.  ERRNO-RESET fixed: errno/error_message are reset to
  * 0/"No error" by every successful operation.
  *
  * A file is the table {.handle = <userdata>, .name = <path>}.  The userdata

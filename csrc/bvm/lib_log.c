@@ -1,6 +1,6 @@
 /*
- * lib_log.c -- the host-provided `log` of reference 5.7, registered by
- * bvm_open_log(): its arguments formatted as 3.10 (bvm_format_value),
+ * lib_log.c -- the host-provided `log` of upstream's runner, registered by
+ * bvm_open_log(): its arguments formatted by bvm_format_value,
  * concatenated without separator, handed as one line to the print callback
  * of bvm_set_print (default: the line and "\n" to stdout).
  */

@@ -1,5 +1,5 @@
 /*
- * lib_math.c -- the math table of reference 5.3 (float32 arithmetic,
+ * lib_math.c -- the math table of upstream Buzz (float32 arithmetic,
  * integer-returning floor/ceil/round, two-argument atan, min/max with the
  * three-way comparison and nil ignored).  math.rng is in lib_rng.c.
  */

@@ -1,6 +1,6 @@
 /*
  * lib_open.c -- bvm_lib_open(): creates the built-in globals in the
- * registration order of reference 5.8 step 2; the library's per-VM state
+ * registration order of upstream's runtime names; the library's per-VM state
  * (extension slot BVM_EXT_LIB) and small helpers shared by lib_*.c.
  */
 #include <string.h>
@@ -41,7 +41,7 @@ static int lib_state_new(bvm_vm *vm) {
   memset(st, 0, sizeof(*st));
   st->mt = NULL;
   st->mt_index = LIB_MT_N + 1;
-  st->seed = (uint32_t)time(NULL); /* seeded from the clock (5.4) */
+  st->seed = (uint32_t)time(NULL); /* seeded from the clock, as upstream */
   st->files = NULL;
   st->next_file_id = 1;
   st->io_table = bvm_nil();
@@ -75,7 +75,7 @@ void lib_roots_pop(bvm_vm *vm, lib_roots *r) {
 /* ------------------------------------------------------------ names */
 
 bvm_value lib_name(bvm_vm *vm, const char *name) {
-  /* runtime names are permanent (5.8): their identifiers never change */
+  /* runtime names are permanent: their identifiers never change */
   const void *str = (const void *)bvmS_intern(vm, name, strlen(name), 1);
   return str == NULL ? bvm_nil() : bvmV_mkptr(str, BVMV_TSTRING);
 }

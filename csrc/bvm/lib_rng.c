@@ -1,7 +1,7 @@
 /*
- * lib_rng.c -- math.rng (reference 5.4): a per-VM MT19937 with the
+ * lib_rng.c -- math.rng: a per-VM MT19937 with the
  * reference's signed seeding recurrence, uniform/gaussian/exponential with
- * the reference's exact formulas.  B23 is fixed: gaussian(sd, m) uses m as the
+ * the reference's exact formulas.  GAUSSIAN-MEAN is fixed: gaussian(sd, m) uses m as the
  * mean (type checked like sd), with the same draws.
  *
  * The 624-word state is allocated on the first draw (most scripts never draw);
@@ -159,7 +159,7 @@ static int n_gaussian(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_
     if (!is_num(argv[0])) return num_err(vm, argv[0], 1);
     sd = num_of(argv[0]);
   }
-  if (argc == 2) { /* B23 fixed: the second argument is the mean */
+  if (argc == 2) { /* GAUSSIAN-MEAN fixed: the second argument is the mean */
     if (!is_num(argv[1])) return num_err(vm, argv[1], 2);
     mean = num_of(argv[1]);
   }

@@ -1,6 +1,6 @@
 /*
- * lib_string.c -- the string table of reference 5.5: length sub concat
- * tostring toint tofloat.  B21 (negative start of sub -> nil) and B22
+ * lib_string.c -- the string table of upstream Buzz: length sub concat
+ * tostring toint tofloat.  SUB-NEGATIVE (negative start of sub -> nil) and TOSTRING-NONNUM
  * (tostring of a non-number -> nil; a string is returned as it is) fixed.
  */
 #include <stdio.h>
@@ -36,7 +36,7 @@ static int n_sub(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value
   n = bvm_int_of(argv[1]);
   m = argc == 3 ? (int64_t)bvm_int_of(argv[2]) : (int64_t)len;
   *ret = bvm_nil();
-  if (n < 0 || n >= (int64_t)len || m < n) return BVM_OK; /* B21: negative start -> nil */
+  if (n < 0 || n >= (int64_t)len || m < n) return BVM_OK; /* SUB-NEGATIVE: negative start -> nil */
   if (m > (int64_t)len) m = (int64_t)len;
   if (n == 0 && m == (int64_t)len) {
     *ret = argv[0];
@@ -86,7 +86,7 @@ static int n_tostring(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_
     case BVM_TSTRING:
       *ret = argv[0];
       return BVM_OK;
-    default: /* B22 fixed: nil for non-numbers */
+    default: /* TOSTRING-NONNUM fixed: nil for non-numbers */
       *ret = bvm_nil();
       return BVM_OK;
   }

@@ -1,5 +1,5 @@
 /*
- * msg.c -- messages of the swarm runtime (reference 6.5): object encoding,
+ * msg.c -- messages of the swarm runtime (upstream's wire format): object encoding,
  * the outgoing priority queues with their merge rules, the incoming queue
  * and its processing order, and the host entry points of bvm.h
  * (bvm_in_push, bvm_process_in, bvm_process_out, bvm_out_*,
@@ -35,7 +35,7 @@ typedef struct {
   uint32_t head, n, cap;
 } sw_queue;
 
-/* A received message.  Processing order (6.5.3): senders by (id mod 20),
+/* A received message.  Processing order (upstream's): senders by (id mod 20),
  * ties by their oldest pending message; one sender's messages newest first.
  * Sorting by (rid % 20, first, -seq) reproduces it, where first is the
  * sequence number of the sender's oldest pending message. */
@@ -922,7 +922,7 @@ static int handle(bvm_vm *vm, uint16_t rid, const uint8_t *p, size_t len) {
       int rc;
       if (!sw_read_u16(&r, &n)) goto bad;
       if (r.len - r.pos != 2 * (size_t)n) goto bad;
-      if (n == 0) return BVM_OK; /* ignored entirely (6.2) */
+      if (n == 0) return BVM_OK; /* ignored entirely, as upstream */
       ids = (uint16_t *)bvm_alloc(vm, NULL, 0, sizeof(uint16_t) * n);
       if (ids == NULL) return BVM_ERR_MEMORY;
       for (i = 0; i < n; i++) (void)sw_read_u16(&r, &ids[i]);

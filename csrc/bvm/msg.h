@@ -1,7 +1,7 @@
 /*
  * msg.h -- internal header of the swarm runtime (swarm.c, neighbors.c,
- * stigmergy.c, msg.c, swarm_core.c): message encoding (reference 6.5.2), the outgoing
- * priority queues (6.5.1), GC root frames, runtime names and argument
+ * stigmergy.c, msg.c, swarm_core.c): message encoding (upstream's), the outgoing
+ * priority queues, GC root frames, runtime names and argument
  * checks, plus the hooks each module offers to the incoming-message
  * dispatcher of msg.c.
  *
@@ -18,7 +18,7 @@
 
 #include "bvm.h"
 
-/* Message kinds = first byte = queue priority (6.5.1). */
+/* Message kinds = first byte = queue priority. */
 enum {
   SW_MSG_BROADCAST = 0,
   SW_MSG_LIST = 1,
@@ -84,10 +84,10 @@ void sw_buf_free(sw_buf *b);
 int sw_buf_u8(sw_buf *b, uint8_t x);
 int sw_buf_u16(sw_buf *b, uint16_t x);
 int sw_buf_u32(sw_buf *b, uint32_t x);
-/* Encode an object (6.5.2).  Unserialisable values (userdata, closures
+/* Encode an object (upstream's encoding).  Unserialisable values (userdata, closures
  * with captured locals, tables with more than 255 entries or nested more
  * than SW_MAX_DEPTH levels, strings longer than 65535 bytes) raise a
- * "type mismatch" runtime error (B29 fixed). */
+ * "type mismatch" runtime error (SERIALISE-LIMITS fixed). */
 int sw_encode(sw_buf *b, bvm_value v);
 
 /* Float wire format (exposed for tests). */
@@ -126,17 +126,17 @@ int sw_decode(bvm_vm *vm, sw_reader *r, bvm_value *out);
 int sw_out_broadcast(bvm_vm *vm, bvm_value topic, bvm_value value);
 /* Queue a stigmergy PUT or QUERY with de-duplication per (sid, key):
  * the new message replaces a pending one only if its timestamp is greater
- * (or, with force != 0, greater or equal: B38 improvement used for
+ * (or, with force != 0, greater or equal: STALE-RELAY improvement used for
  * conflict winners); otherwise it is dropped. */
 int sw_out_vstig(bvm_vm *vm, int kind, uint16_t sid, bvm_value key, bvm_value value,
                  uint16_t ts, uint16_t robot, int force);
-/* Queue a SWARM_JOIN / SWARM_LEAVE with the rules of 6.2. */
+/* Queue a SWARM_JOIN / SWARM_LEAVE with upstream's rules. */
 int sw_out_joinleave(bvm_vm *vm, int kind, uint16_t swarm);
 /* Queue a SWARM_LIST (discards pending JOIN/LEAVE/LIST). */
 int sw_out_list(bvm_vm *vm, const uint16_t *ids, uint32_t n);
 
 /* t[k] = v, except that a nil v creates (or keeps) an entry holding nil
- * instead of deleting (swarm_core.c; neighbors.map, B36). */
+ * instead of deleting (swarm_core.c; neighbors.map, NEIGHBORS-MAP-NIL). */
 int sw_table_put_keepnil(bvm_vm *vm, bvm_value t, bvm_value k, bvm_value v);
 
 /* Decoding (swarm_core.c): a received string (the decoder has checked it

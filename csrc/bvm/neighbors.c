@@ -1,5 +1,5 @@
 /*
- * neighbors.c -- neighbours (reference 6.3): the global `neighbors`
+ * neighbors.c -- neighbours: the global `neighbors`
  * structure (get filter kin nonkin foreach map reduce count broadcast listen
  * ignore, + `poses` once the host reports neighbours), the structures
  * returned by filter/map/kin/nonkin, the host entry points
@@ -7,9 +7,9 @@
  * the incoming-message dispatcher.
  *
  * Choices: neighbors.map() keeps entries whose callback result is nil, as
- * the reference does (B36): they are counted by count() and visited by
+ * the reference does (NEIGHBORS-MAP-NIL): they are counted by count() and visited by
  * foreach() with a nil value.  Iterations run over a snapshot of `poses`
- * (B28).
+ * (ITER-SNAPSHOT).
  *
  * Per-VM state: extension slot BVM_EXT_NEIGHBORS (the listener table and the
  * cached field names, all marked).
@@ -277,7 +277,7 @@ static int nb_filter(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_v
   return map_filter(vm, st, self, MODE_FILTER, argc, argv, ret);
 }
 
-/* kin (want = 1) / nonkin (want = 0): see reference 6.3. */
+/* kin (want = 1) / nonkin (want = 0): relative to the swarm being executed. */
 static int kin_nonkin(bvm_vm *vm, nb_state *st, bvm_value self, int want, int argc,
                       bvm_value *ret) {
   sw_snap s;

@@ -28,7 +28,7 @@ typedef struct bvm_gcobj {
 typedef struct bvm_str {
   bvm_gcobj hdr;
   struct bvm_str *hnext; /* intern-set chain */
-  uint32_t id;              /* registration order identifier (5.8) */
+  uint32_t id;              /* registration order identifier          */
   uint32_t hash;            /* hash of the bytes */
   uint32_t len;
   char data[];              /* len bytes + NUL */
@@ -40,7 +40,7 @@ typedef struct bvm_str {
 /* ----------------------------------------------------------- tables */
 /* An entry.  Free entries have key == BVMV_ABSENT.  In a large table each
  * live entry is in one hash chain (hnext) and in the insertion-order list
- * of its iteration bucket (onext/oprev, reference 3.7).  A small table
+ * of its iteration bucket (onext/oprev, upstream's iteration order).  A small table
  * (see bvm_table) uses only key, val and bucket. */
 typedef struct bvm_tnode {
   bvm_value key;
@@ -120,7 +120,7 @@ static inline void *bvmF_ud(const bvm_closure *c) {
 #define bvmF_val(c) bvmV_mkptr((c), BVMV_TCLOSURE)
 #define bvmF_of(v) ((bvm_closure *)bvmV_ptr(v))
 
-/* One entry of the per-VM native list (deduplicated by (fn, ud), B37). */
+/* One entry of the per-VM native list (deduplicated by (fn, ud), NATIVE-DEDUP). */
 typedef struct bvm_native_entry {
   bvm_native_fn fn;
   void *ud;

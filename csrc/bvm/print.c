@@ -1,5 +1,5 @@
 /*
- * print.c -- values as the reference runner's log prints them (3.10).
+ * print.c -- values as the reference runner's log prints them.
  */
 #include <stdio.h>
 #include <string.h>

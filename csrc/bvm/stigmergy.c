@@ -1,16 +1,16 @@
 /*
- * stigmergy.c -- virtual stigmergy (reference 6.4): the global `stigmergy`
+ * stigmergy.c -- virtual stigmergy: the global `stigmergy`
  * (create), stigmergy tables (id __stigmergy foreach reduce map size put
  * get onconflict onconflictlost), the replicated stores with their own
  * djb2-based bucket order and Lamport timestamps, and the PUT/QUERY receive
  * rules with conflict resolution.
  *
  * Choices: values (and keys) that cannot be sent in a message are a runtime
- * error at put/get time (B29); stigmergy.map skips keys of type nil, table
- * and userdata (B46); a conflict winner replaces a pending message of equal
- * timestamp for the same key (B38 improvement); closures cannot be keys
+ * error at put/get time (SERIALISE-LIMITS); stigmergy.map skips keys of type nil, table
+ * and userdata (STIGMERGY-MAP-KEYS); a conflict winner replaces a pending message of equal
+ * timestamp for the same key (STALE-RELAY improvement); closures cannot be keys
  * ("type mismatch: a closure value can't be used as table key").
- * Iterations run over a snapshot (B28).
+ * Iterations run over a snapshot (ITER-SNAPSHOT).
  *
  * Per-VM state: extension slot BVM_EXT_STIGMERGY.  Stores are never freed
  * before the VM (create() clears an existing one in place), so the
@@ -411,7 +411,7 @@ static int st_map(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_valu
     bvm_type kt = bvm_typeof(sn.v[3 * i]);
     rc = bvm_call(vm, argv[0], 3, sn.v + 3 * i, &out);
     if (rc != BVM_OK) break;
-    /* B46: keys that cannot be table keys are skipped */
+    /* STIGMERGY-MAP-KEYS: keys that cannot be table keys are skipped */
     if (kt != BVM_TINT && kt != BVM_TFLOAT && kt != BVM_TSTRING) continue;
     if (bvm_typeof(out) == BVM_TNIL) continue;
     rc = bvm_table_put_raw(vm, res, sn.v[3 * i], out);
@@ -617,7 +617,7 @@ static int conflict(bvm_vm *vm, st_state *st, st_store *s, const st_entry *l0,
   sw_roots roots;
   uint16_t me = bvm_robot_id(vm), sid = s->id;
   int have = 0, rc;
-  if (bvm_typeof(st->n_timestamp) != BVM_TSTRING) { /* 5.8 step 4: first conflict */
+  if (bvm_typeof(st->n_timestamp) != BVM_TSTRING) { /* names made on the first conflict */
     if (bvm_typeof(st->n_robot = sw_name(vm, "robot")) != BVM_TSTRING) return sw_fail(vm);
     if (bvm_typeof(st->n_data = sw_name(vm, "data")) != BVM_TSTRING) return sw_fail(vm);
     if (bvm_typeof(st->n_timestamp = sw_name(vm, "timestamp")) != BVM_TSTRING) {

@@ -2,11 +2,11 @@
  * string.c -- the per-VM string intern set.
  *
  * Every distinct text has one bvm_string object and a 32-bit identifier
- * assigned monotonically in registration order (reference 5.8), never
- * reused (B43 fixed by width).  Permanent strings (module strings, names
+ * assigned monotonically in registration order (upstream's identifiers), never
+ * reused (STRING-IDS fixed by width).  Permanent strings (module strings, names
  * registered by the runtime or the host) are never collected; the others
  * are freed by the collector when unreachable, and a later string with the
- * same text gets a fresh identifier (3.6).
+ * same text gets a fresh identifier, as upstream.
  */
 #include <string.h>
 

@@ -1,5 +1,5 @@
 /*
- * swarm.c -- swarms (reference 6.2): the global `swarm` (create union
+ * swarm.c -- swarms: the global `swarm` (create union
  * intersection difference id), swarm tables (id others join leave in select
  * exec), this robot's membership table, the neighbour membership table fed
  * by SWARM_LIST/JOIN/LEAVE messages (with ages), the swarm stack of running
@@ -121,7 +121,7 @@ static int sw_in(bvm_vm *, void *, bvm_value, int, const bvm_value *, bvm_value 
 static int sw_select(bvm_vm *, void *, bvm_value, int, const bvm_value *, bvm_value *);
 static int sw_exec(bvm_vm *, void *, bvm_value, int, const bvm_value *, bvm_value *);
 
-/* Intern the swarm table field names (5.8 step 4: on the first swarm.create
+/* Intern the swarm table field names (as upstream: on the first swarm.create
  * or set operation). */
 static int swarm_names(bvm_vm *vm, sw_state *st) {
   if (bvm_typeof(st->n_exec) == BVM_TSTRING) return BVM_OK;
@@ -338,7 +338,7 @@ static int sw_difference(bvm_vm *vm, void *ud, bvm_value self, int argc, const b
 }
 
 /* swarm.id(): innermost running swarm; swarm.id(n): n levels from the top
- * (1 = innermost), clamped to the outermost (B30 fixed: one argument is
+ * (1 = innermost), clamped to the outermost (SWARM-ID-ARG fixed: one argument is
  * enough).  n <= 0 counts as 1. nil outside any exec. */
 static int sw_id(bvm_vm *vm, void *ud, bvm_value self, int argc, const bvm_value *argv,
                  bvm_value *ret) {

@@ -1,5 +1,5 @@
 /*
- * swarm.h -- the swarm runtime of the Buzz VM (reference section 6): the
+ * swarm.h -- the swarm runtime of the Buzz VM: the
  * `neighbors`, `stigmergy` and `swarm` globals.  The message machinery and
  * the host entry points of the per-step life cycle are declared in bvm.h
  * (bvm_neighbors_reset ... bvm_msg_rejected); msg.h is the internal header
@@ -7,7 +7,7 @@
  * one file that uses the core internals of bvm_int.h).
  *
  * The three openers are called by bvm_lib_open() (lib_open.c) in the
- * registration order of reference 5.8 step 2; each interns its names in
+ * registration order of upstream's runtime names; each interns its names in
  * exactly the listed order:
  *   bvm_lib_open_neighbors: get filter kin nonkin foreach map reduce count
  *                           broadcast listen ignore neighbors

@@ -1,10 +1,10 @@
 /*
  * swarm_core.c -- the only part of the swarm runtime that needs the core's
  * internals (bvm_int.h):
- *  - closures in messages (reference 6.5.2, type byte 5): the captured
+ *  - closures in messages (type byte 5): the captured
  *    record size of a closure, making a closure from a code address or a
  *    native index;
- *  - a table entry holding nil, for neighbors.map (B36 reproduced: nil
+ *  - a table entry holding nil, for neighbors.map (NEIGHBORS-MAP-NIL reproduced: nil
  *    results are entries, counted by count());
  *  - the collection check at the host entry bvm_process_in;
  *  - filling neighbors.poses in one go (bvm_neighbors_set);

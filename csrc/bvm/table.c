@@ -1,5 +1,5 @@
 /*
- * table.c -- Buzz tables and the reference's iteration order (3.7): ten
+ * table.c -- Buzz tables and upstream's iteration order: ten
  * buckets (key mod 10 by the rules below), insertion order inside a bucket.
  *  - small tables (up to 3..8 entries, fixed at creation) keep their
  *    entries inline, sorted in that order, and scan them: one allocation;
@@ -7,7 +7,7 @@
  *    ten intrusive doubly linked lists threaded through the entries.
  *
  * Key rules (the reference's: two keys are one entry when they fall into
- * the same iteration bucket and cmp (3.5) finds them equal), with B31 fixed:
+ * the same iteration bucket and cmp finds them equal), with KEY-TYPES fixed:
  *  - numbers: an int and a float are one key when they are in the same
  *    bucket and equal as float32 (t[1] and t[1.0]; also 268435466 and
  *    268435456.0), but -10 (bucket 0) and -10.0 (bucket 6) are two keys;
@@ -15,7 +15,7 @@
  *    first in bucket order wins, as the reference's bucket scan does;
  *    overwriting replaces the key object and moves the entry to the end of
  *    its bucket;
- *  - string keys and number keys are always distinct (B31 fixed);
+ *  - string keys and number keys are always distinct (KEY-TYPES fixed);
  *  - a NaN key equals every number of bucket 0: it finds the first numeric
  *    key of bucket 0, or becomes its own entry, which later numbers of
  *    bucket 0 then find.
@@ -52,7 +52,7 @@ static inline uint32_t keyhash(bvm_value k) {
   return bvmH_numhash(bvmV_tofloat(k));
 }
 
-/* Numeric equality of cmp (3.5): ints exactly, otherwise as float32. */
+/* Numeric equality of cmp: ints exactly, otherwise as float32. */
 static inline int numeq(bvm_value a, bvm_value b) {
   if (bvmV_isint(a) && bvmV_isint(b)) return a == b;
   return bvmV_numf(a) == bvmV_numf(b);
@@ -340,7 +340,7 @@ static int grow(bvm_vm *vm, bvm_table *t) {
 }
 
 /* Overwrite entry i (found for key k) with v: the key object may change
- * (3.7), and the entry moves to the end of its bucket. */
+ * (as upstream), and the entry moves to the end of its bucket. */
 static void overwrite(bvm_table *t, int32_t i, bvm_value k, bvm_value v) {
   bvm_tnode *n = &t->node[i];
   if (bvmH_issmall(t)) {
@@ -356,7 +356,7 @@ static void overwrite(bvm_table *t, int32_t i, bvm_value k, bvm_value v) {
       chain_insert(t, i);
     }
   } else if (!isnankey(k) && n->key != k) {
-    /* the new key object replaces the old one (3.7); same bucket and same
+    /* the new key object replaces the old one, as upstream; same bucket and same
      * float32 value, hence same chain */
     n->key = k;
     if (bvmV_isfloat(k)) t->hasfloat = 1;

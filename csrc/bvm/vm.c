@@ -53,7 +53,7 @@ static int closure_eq(const bvm_closure *a, const bvm_closure *b) {
 }
 
 /*
- * cmp of reference 3.5.  B5 (the reference aborts) is fixed as follows:
+ * cmp of upstream Buzz.  docs/compatibility.md CLOSURE-CMP (upstream aborts):
  * two closures are equal when they are the same object or have the same
  * code, the same self and the same captured values; userdata compare by
  * their pointer (ordered by address, as in the reference); any other pair
@@ -393,13 +393,13 @@ int bvmV_run(bvm_vm *vm, uint32_t stop) {
     }                                                    \
   } while (0)
 /* After an allocation failed on the memory limit at a safe point: drop the
- * error, collect, and let the caller retry once (3.x "after a full
+ * error, collect, and let the caller retry once (the cap applies "after a full
  * collection could not free enough"). */
 #define LIMIT_RETRY() \
   (vm->err_code == BVM_ERR_MEMORY && vm->mem_limit != 0 && !vm->in_gc && \
    (SAVE(), bvmE_forget(vm), bvmG_fullcollect(vm), 1))
 /* t[k] = v for TPUT/TLIT (t a table, k a valid key, v on top of the stack): a
- * closure is stored bound to t (3.8); an allocation refused by the memory cap
+ * closure is stored bound to t; an allocation refused by the memory cap
  * is retried once after a full collection. */
 #define TABLE_STORE(t, k, v)                                                          \
   do {                                                                                \
@@ -549,7 +549,7 @@ redispatch:
       }
       sp[-2] = bvmV_mkint(r);
     } else if (BVM_LIKELY(bvmV_isnum(a) && bvmV_isnum(b))) {
-      /* float rule for float%float and (B9 fixed) mixed operands */
+      /* float rule for float%float and (MIXED-MOD fixed) mixed operands */
       float x = bvmV_numf(a), y = bvmV_numf(b), r = fmodf(x, y);
       if (r < 0) r += y;
       sp[-2] = bvmV_mkfloat(r);

@@ -1,7 +1,7 @@
 /*
  * swarmsim.c -- a minimal multi-robot host for the Buzz VM: N robots run the
  * same bytecode, all in mutual communication range, lossless and
- * synchronous, following the per-step life cycle of reference 6.6.
+ * synchronous, following the per-step life cycle upstream's hosts follow.
  *
  *   swarmsim [-n N] [-s STEPS] [-P] [-v] file.bo
  *     -n N      number of robots, ids 1..N (default 3)
@@ -233,7 +233,7 @@ int main(int argc, char **argv) {
   }
   rob = (robot *)calloc((size_t)nrob, sizeof(robot));
   if (rob == NULL) return 2;
-  /* start-up (6.6): create, load, register log, top level, init */
+  /* start-up: create, load, register log, top level, init */
   for (i = 0; i < nrob; i++) {
     robot *r = &rob[i];
     r->id = (uint16_t)(i + 1);

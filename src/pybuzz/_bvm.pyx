@@ -832,7 +832,7 @@ cdef class BuzzVM:
         return False
 
     def format_value(self, value):
-        """``value`` as Buzz's ``log`` prints it (reference 3.10)."""
+        """``value`` as Buzz's ``log`` prints it."""
         cdef char buf[256]
         cdef int n
         cdef bvm_value v

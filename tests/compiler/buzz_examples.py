@@ -1,6 +1,6 @@
-"""Reference examples (BUZZ_LANGUAGE.md) with their documented output.
+"""Upstream's documented examples with their documented output.
 
-Outputs are the reference's, except where a section 9 defect is fixed (noted).
+Outputs are the reference's, except where PyBuzz fixes an upstream defect (noted with its docs/compatibility.md id).
 Examples that need random numbers, files or swarm primitives are not listed.
 """
 from __future__ import annotations
@@ -84,18 +84,18 @@ EXAMPLES: dict[str, tuple[str, list[str]]] = {
     "for": ("for (i = 0, i < 3, i = i + 1) log(i)\nlog(i)\n", ["0", "1", "2", "3"]),
     "builtin_print": ('log(1, " ", 2.5, " ", nil, " ", "s", " ", {}, " ", {.a=1})\n',
                       ["1 2.500000 [nil] s [table with 0 elems] [table with 1 elems]"]),
-    # B13 fixed: the bare return ends at the newline, so f(1) prints nothing
+    # BARE-RETURN fixed: the bare return ends at the newline, so f(1) prints nothing
     "b13": ('function f(x) {\n  if (x) return\n  log("continues")\n}\nlog(f(1))\nlog(f(0))\n',
             ["[nil]", "continues", "[nil]"]),
-    # B14 / B15 fixed
+    # PARAM-SHADOW / SURPLUS-ARGS fixed
     "b14": ("function outer(a, b) { return function(b) { return b } }\nlog(outer(1, 2)(99))\n", ["99"]),
     "b15": ("function f(a) { return function(x) { return x } }\nlog(f(1, 2)(3))\n", ["3"]),
-    # B11 fixed: a var in a top-level block is a block local, visible to lambdas made there
+    # BLOCK-VAR fixed: a var in a top-level block is a block local, visible to lambdas made there
     "b11": ('x = "global"\nif (1) { var x = 5\n g = function() { return x }\n log(x) }\nlog(x, " ", g())\n',
             ["5", "global 5"]),
-    # B12: a top-level return ends the top level
+    # TOP-RETURN: a top-level return ends the top level
     "b12": ('log("a")\nif (1) { return }\nlog("b")\n', ["a"]),
-    # B1/B2 fixed: escapes produce exactly the unescaped text, newlines are allowed
+    # ESCAPE/STRING-NEWLINE fixed: escapes produce exactly the unescaped text, newlines are allowed
     "b1": ('log("x\\ty", "|", "q\\"q", "|", "a\\\\b", "|", \'it\\\'s\', "|", "\\z")\nlog("two\\nlines")\n'
            'log("raw\nnewline")\n',
            ["x\ty|q\"q|a\\b|it's|z", "two\nlines", "raw\nnewline"]),
@@ -112,7 +112,7 @@ EXAMPLES: dict[str, tuple[str, list[str]]] = {
     "string_key_order_mod10": ('t = {}\nt.b = 1\nt.a = 2\nforeach(t, function(k, v) { log(k) })\n', ["b", "a"]),
 }
 
-#: ex27 and ex28 of §5.9 (the standard libraries)
+#: ex27 and ex28 (the standard libraries)
 EX27 = '''include "queue.bzz"
 lst = {}
 table.append(lst, "x")

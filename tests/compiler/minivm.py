@@ -17,7 +17,7 @@ from pybuzz.compiler import Module
 from pybuzz.compiler.bytecode import NO_NAME
 from pybuzz.compiler.opcodes import OPS, Arg, Op, decode
 
-#: runtime names registered at load time, in order (reference §5.8 step 2)
+#: runtime names registered at load time, in upstream's order
 RUNTIME_NAMES = (
     "get filter kin nonkin foreach map reduce count broadcast listen ignore neighbors "
     "id "

@@ -16,7 +16,7 @@ EX08B = ("t = {.k1 = 1, .k2 = 2, .k3 = 3, .k4 = 4, .k5 = 5, .k6 = 6, .k7 = 7, .k
          ".k10 = 10, .k11 = 11}\nforeach(t, function(k, v) { log(k, \"=\", v) })\n")
 
 
-# ---------------------------------------------------------------- string table (§5.8 step 1)
+# ---------------------------------------------------------------- string table (upstream's order)
 
 def test_string_order_ex08() -> None:
     assert strings(EX08) == ["colors", "red", "green", "blue", "alpha", "foreach", "log", "="]
@@ -56,7 +56,7 @@ def test_string_with_escapes_is_registered_unescaped() -> None:
     assert strings('log("x\\ty", "q\\"q")') == ["log", "x\ty", 'q"q']
 
 
-# ---------------------------------------------------------------- hoisting (§2.4)
+# ---------------------------------------------------------------- hoisting
 
 def test_hoist_list_in_source_order_later_definition_wins() -> None:
     m = module('log(twice(21))\nfunction twice(x) { return 2 * x }\n'
@@ -81,9 +81,9 @@ def test_function_descriptors() -> None:
     assert listing(m, 2) == ["LLOAD 1", "LLOAD 4", "ADD", "RET1", "RET0"]
 
 
-# ---------------------------------------------------------------- slots and captures (§4)
+# ---------------------------------------------------------------- slots and captures
 
-def test_lambda_param_shadows_captured_local_b14() -> None:
+def test_lambda_param_shadows_captured_local() -> None:
     m = module("function outer(a, b) { return function(b) { return b } }")
     lam = m.funcs[2]
     assert (lam.ncaptured, lam.nparams) == (3, 1)
@@ -110,7 +110,7 @@ def test_nested_lambdas_capture_transitively() -> None:
     assert listing(m, 3)[:5] == ["LLOAD 1", "LLOAD 2", "ADD", "LLOAD 3", "ADD"]
 
 
-def test_top_level_block_var_is_block_local_b11() -> None:
+def test_top_level_block_var_is_block_local() -> None:
     m = module("if (1) { var x = 5\n g = function() { return x } }\nlog(x)")
     assert m.funcs[0].nslots == 2
     assert listing(m)[:6] == ["PUSHI 1", "JUMPZ @6", "PUSHI 5", "LSTORE 1", "CLOSURE 1", "GSTORE g"]
@@ -237,7 +237,7 @@ def test_empty_script() -> None:
     assert listing(m) == ["DONE"] and m.strings == [] and len(m.funcs) == 1
 
 
-# ---------------------------------------------------------------- debug information (§8)
+# ---------------------------------------------------------------- debug information
 
 def positions(m: "object") -> list[tuple[str, int, int]]:
     """(file, line, col) of every instruction."""
@@ -274,7 +274,7 @@ def test_call_position_is_callee_name_or_paren() -> None:
     assert [pos[pc][1:] for pc in calls] == [(1, 2), (2, 0), (2, 4), (3, 4)]
 
 
-def test_every_instruction_has_a_position_b32() -> None:
+def test_every_instruction_has_a_position_eof_position() -> None:
     m = module("function f() {\n return 1\n}\nx = f()")
     assert all(line >= 1 for _, line, _ in positions(m))
     assert m.debug[0].offset == 0

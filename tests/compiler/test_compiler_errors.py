@@ -1,4 +1,4 @@
-"""Compile errors: exact messages and positions (reference §2.7, §1.9, B13/B18/B20/B35/B44)."""
+"""Compile errors: exact messages and positions (docs/compatibility.md BARE-RETURN, INCLUDE-WORD, EMPTY-PROGRAM, UNKNOWN-CHAR-COL, TRAILING-REF)."""
 from __future__ import annotations
 
 import pytest
@@ -84,7 +84,7 @@ def test_syntax_errors(src: str, message: str, line: int, col: int) -> None:
 
 
 @pytest.mark.parametrize("src,message", [
-    ("x", "expected function call or assignment"),       # B44: no crash, the normal error
+    ("x", "expected function call or assignment"),       # TRAILING-REF: no crash, the normal error
     ("t.y", "expected function call or assignment"),
     ("x[1]", "expected function call or assignment"),
     ("x = 1 +", "expected identifier, found end of file"),
@@ -107,7 +107,7 @@ def test_errors_at_end_of_input_have_no_position(src: str, message: str) -> None
 
 
 @pytest.mark.parametrize("src,char,octal,hexa,line,col", [
-    ("@", "@", "100", "40", 1, 0),                 # B35: the real column, not col - 1
+    ("@", "@", "100", "40", 1, 0),                 # UNKNOWN-CHAR-COL: the real column, not col - 1
     ("x = (1 + @)", "@", "100", "40", 1, 9),
     ("_x = 1", "_", "137", "5f", 1, 0),
     ("\tx = $", "$", "44", "24", 1, 5),
@@ -148,7 +148,7 @@ def test_duplicated_symbol(src: str, name: str, line: int, col: int) -> None:
 
 @pytest.mark.parametrize("src", [
     "var x var x",                                   # top level: globals, redeclaring is fine
-    "function f(a) { return function(a) { return a } }",   # B14 fixed: params shadow captures
+    "function f(a) { return function(a) { return a } }",   # PARAM-SHADOW fixed: params shadow captures
     "function f() { if (1) { var a } if (1) { var a } }",  # sibling blocks
     "if (1) { var x } if (1) { var x }",
     "function f(x) {} function g(x) { var y }",
@@ -183,7 +183,7 @@ def test_error_file_is_canonical_path(tmp_path: "object") -> None:
 
 
 @pytest.mark.parametrize("src", ["", "\n\n", "# nothing\n", ";;;", "  \t\r\n"])
-def test_empty_script_is_valid_b20(src: str) -> None:
+def test_empty_script_is_valid_empty_program(src: str) -> None:
     m = module(src)
     assert len(m.code) == 1 and m.funcs[0].end == 1
 

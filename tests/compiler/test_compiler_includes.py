@@ -1,4 +1,4 @@
-"""include: splicing, search order, include-once on the chain only (reference §1.9)."""
+"""include: splicing, search order, include-once on the chain only (docs/compatibility.md INCLUDE-TWICE)."""
 from __future__ import annotations
 
 import os
@@ -97,7 +97,7 @@ def test_queue_includes_string_and_table(incdir: Path) -> None:
     assert files == ["<string>", "queue.bzz", "string.bzz", "table.bzz"]
 
 
-def test_include_twice_in_sequence_runs_twice_b19(incdir: Path) -> None:
+def test_include_twice_in_sequence_runs_twice(incdir: Path) -> None:
     write(incdir / "a.bzz", "n = n + 1\nfunction fa() {}\n")
     m = module('n = 0\ninclude "a.bzz"\ninclude "./a.bzz"\n')
     assert listing(m).count("GSTORE n") == 3
@@ -159,7 +159,7 @@ def test_include_errors(incdir: Path) -> None:
     assert e.message == "Syntax error: expected string after include"
 
 
-def test_include_only_as_whole_word_b18(incdir: Path) -> None:
+def test_include_only_as_whole_word(incdir: Path) -> None:
     assert strings("included = 1 includes = 2 x_include = 3") == ["included", "includes", "x_include"]
 
 

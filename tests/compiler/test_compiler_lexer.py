@@ -1,4 +1,4 @@
-"""Lexer: tokens, numbers, strings, escapes, comments, columns (reference §1)."""
+"""Lexer: tokens, numbers, strings, escapes, comments, columns."""
 from __future__ import annotations
 
 import math

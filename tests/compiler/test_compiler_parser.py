@@ -1,4 +1,4 @@
-"""Parser: precedence and shapes of §2.1/§2.2."""
+"""Parser: precedence and shapes of upstream's grammar."""
 from __future__ import annotations
 
 import pytest
@@ -86,7 +86,7 @@ def test_else_if_chain() -> None:
     assert isinstance(outer.orelse[0], A.If)
 
 
-def test_bare_return_ends_at_newline_b13() -> None:
+def test_bare_return_ends_at_newline() -> None:
     p = parse('function f(x) {\n  if (x) return\n  log("continues")\n}')
     body = p.functions[1].body
     assert isinstance(body[0], A.If)

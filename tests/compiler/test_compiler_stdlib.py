@@ -1,4 +1,4 @@
-"""The standard include libraries (reference §5.9), run on the test oracle."""
+"""The standard include libraries, run on the test oracle."""
 from __future__ import annotations
 
 import pytest
@@ -117,7 +117,7 @@ log(r[0], "|", r[1], "|", r[2])
     assert out == ["e [nil]", "4 7", "3 0 [nil]", "2 0 [nil]", "3 abc", "0", "one|two|three"]
 
 
-def test_arrows_works_as_intended_b40(run: Callable[[str], list[str]]) -> None:
+def test_arrows_works_as_intended(run: Callable[[str], list[str]]) -> None:
     out = run('''include "arrows.bzz"
 f = function() { log("f") }
 g = function() { log("g") }

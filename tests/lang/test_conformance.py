@@ -14,7 +14,7 @@ Each case is a Buzz script plus one or more expectation files:
     :class:`pybuzz.BuzzCompileError` whose ``.message`` matches the last line.
 
 In ``.err``/``.cerr`` files, optional header lines ``line: N`` and ``col: N``
-pin the reported position (only where the reference language document
+pin the reported position (only where upstream's documentation
 makes it certain).  The message is compared exactly, except that each
 ``...`` in it stands for any text (used where the reference describes a
 message family but not its exact wording, e.g. the detail after
@@ -207,7 +207,7 @@ def _load_source(text: str, tmp_path: Path) -> tuple[list[str], Optional[BaseExc
 
 
 def test_clone_of_cyclic_table(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """B34: cloning a table that contains itself must not crash.
+    """CLONE-CYCLES: cloning a table that contains itself must not crash.
 
     Either sharing is preserved (the clone's self-reference points to the
     clone) or a runtime error is raised; both are allowed by the reference.
@@ -249,7 +249,7 @@ def test_ex19_position_names_the_script(tmp_path: Path, monkeypatch: pytest.Monk
 
 
 def test_printing_of_closures_and_userdata(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Closure and userdata addresses are implementation-specific (3.10); the forms are not."""
+    """Closure and userdata addresses are implementation-specific; the forms are not."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _load_source(
         "function f() {}\n"
@@ -267,7 +267,7 @@ def test_printing_of_closures_and_userdata(tmp_path: Path, monkeypatch: pytest.M
 
 
 def test_error_inside_included_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """An error raised in library code is reported in the library file (1.9, 8.1)."""
+    """An error raised in library code is reported in the library file."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _load_source('include "vec2.bzz"\nlog("x")\nlog(math.vec2.length(5))\n', tmp_path)
     assert lines == ["x"]
@@ -291,8 +291,8 @@ def test_runtime_error_classes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
         assert isinstance(exc, cls), f"{name}: {type(exc).__name__}"
 
 
-def test_native_closures_registered_once_b37(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """B37: methods of tables built by natives are registered once (stable [c-closure @N])."""
+def test_native_closures_registered_once_native_dedup(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """NATIVE-DEDUP: methods of tables built by natives are registered once (stable [c-closure @N])."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _load_source(
         "log(neighbors.kin().count)\nlog(neighbors.kin().count)\n"
@@ -304,14 +304,14 @@ def test_native_closures_registered_once_b37(tmp_path: Path, monkeypatch: pytest
 
 
 @pytest.mark.parametrize("value", [
-    "stigmergy.create(1)",                                   # holds a userdata (6.4)
+    "stigmergy.create(1)",                                   # holds a userdata
     "io.fopen(\"h.txt\", \"w\").handle",                     # userdata
     "mk(1)",                                                 # closure with a captured local
 ])
 @pytest.mark.parametrize("sink", ["neighbors.broadcast(\"topic\", V)", "stigmergy.create(9).put(\"k\", V)"])
-def test_unserialisable_values_are_rejected_b29(value: str, sink: str, tmp_path: Path,
+def test_unserialisable_values_are_rejected_serialise_limits(value: str, sink: str, tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    """B29: broadcasting or putting a value that cannot be sent is a runtime error."""
+    """SERIALISE-LIMITS: broadcasting or putting a value that cannot be sent is a runtime error."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _load_source(
         "function mk(a) { return function() { return a } }\n"
@@ -331,8 +331,8 @@ def test_serialisable_values_are_accepted(tmp_path: Path, monkeypatch: pytest.Mo
     assert lines == ["ok"]
 
 
-def test_stigmergy_map_unusual_keys_b46(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """B46: entries with a nil/table key are skipped by v.map, or raise the key error."""
+def test_stigmergy_map_unusual_keys(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """STIGMERGY-MAP-KEYS: entries with a nil/table key are skipped by v.map, or raise the key error."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _load_source(
         "v = stigmergy.create(4)\n"
@@ -346,7 +346,7 @@ def test_stigmergy_map_unusual_keys_b46(tmp_path: Path, monkeypatch: pytest.Monk
         assert exc.message == "type mismatch: a table value can't be used as table key"
 
 
-# ------------------------------------------------- includes of user files (1.9)
+# ------------------------------------------------- includes of user files
 
 def _run_files(files: dict[str, str], main: str) -> tuple[list[str], Optional[BaseException]]:
     for name, text in files.items():
@@ -367,7 +367,7 @@ def test_include_relative_to_working_directory(tmp_path: Path, monkeypatch: pyte
 
 
 def test_include_twice_runs_twice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """B19 (kept): only files on the current include chain are skipped."""
+    """INCLUDE-TWICE (kept): only files on the current include chain are skipped."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _run_files({"count.bzz": "n = n + 1\nlog(\"count \", n)\n",
                              "main.bzz": 'n = 0\ninclude "count.bzz"\ninclude "count.bzz"\n'
@@ -386,7 +386,7 @@ def test_recursive_include_is_skipped(tmp_path: Path, monkeypatch: pytest.Monkey
 
 
 def test_include_is_a_token_level_splice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """An include may appear in the middle of an expression (1.9)."""
+    """An include may appear in the middle of an expression."""
     monkeypatch.chdir(tmp_path)
     lines, exc = _run_files({"five.bzz": "5", "main.bzz": 'x = 1 + include "five.bzz" * 2\nlog(x)\n'},
                             "main.bzz")

@@ -1,5 +1,5 @@
-"""Generates ids.bzz/ids.out: checks the string identifiers of reference 5.8 (compiled
-strings, runtime names of step 2, run-time field names of step 4) through the iteration
+"""Generates ids.bzz/ids.out: checks the string identifiers in upstream's order (compiled
+strings, runtime names, field names natives create at run time) through the iteration
 order of a table whose keys are the runtime names rebuilt with string.concat.
 Run from this directory: python3 gen_ids.py"""
 import sys, struct
@@ -37,7 +37,7 @@ def reg(x):
 for x in comp: reg(x)
 for x in step2: reg(x)
 reg("log")
-# step 4 in run order: top level stigmergy.create, swarm.create, reset (poses), add, conflict
+# run-time field names, in run order: top level stigmergy.create, swarm.create, reset (poses), add, conflict
 for x in "id __stigmergy foreach reduce map size put get onconflict onconflictlost".split(): reg(x)
 for x in "others join leave in select exec".split(): reg(x)
 for x in "poses distance azimuth elevation robot data timestamp".split(): reg(x)

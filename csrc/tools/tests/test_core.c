@@ -73,7 +73,7 @@ static void test_tables(void) {
   bvm_table_put(vm, t, bvm_float(1e10f), bvm_int(8)); /* bucket 8 */
   bvm_table_put(vm, t, bvm_float(-1.5f), bvm_int(5)); /* bucket 5 like -1 */
   CHECK_STR(order(vm, t), "-10=-10 11=110 1=11 -1=-1 -1.500000=5 10000000000.000000=8");
-  /* strings and numbers are distinct keys (B31) */
+  /* strings and numbers are distinct keys (KEY-TYPES) */
   t = bvm_table_new(vm);
   bvm_table_put(vm, t, bvm_cstring(vm, "5"), bvm_int(1));
   bvm_table_put(vm, t, bvm_int(5), bvm_int(2));
@@ -123,7 +123,7 @@ static void test_tables(void) {
   bvm_free(vm);
 }
 
-/* Randomised comparison of tables with a direct model of reference 3.7:
+/* Randomised comparison of tables with a direct model of upstream's table order:
  * ten bucket lists scanned linearly, overwrite = remove + append. */
 typedef struct {
   bvm_value k, v;
@@ -422,7 +422,7 @@ static void test_calls(const char *dir) {
   CHECK(bvm_call_name(vm, "deep", 1, args, &r) == BVM_ERR_STACK);
   bvm_clear_error(vm);
   bvm_set_max_depth(vm, 1000);
-  /* natives: dedup (B37), self, callbacks, errors at the CALL */
+  /* natives: dedup (NATIVE-DEDUP), self, callbacks, errors at the CALL */
   f = bvm_native(vm, "twice", n_twice, NULL);
   bvm_ref(vm, f); /* held by C across script calls */
   CHECK(bvm_closure_address(f) == bvm_closure_address(bvm_native(vm, "twice", n_twice, NULL)));

@@ -1,7 +1,7 @@
 """Abstract syntax tree of a Buzz program.
 
 The parser resolves names while parsing (so that the string table is built in
-source order, reference §5.8), so the tree already distinguishes local slots
+source order, as upstream), so the tree already distinguishes local slots
 from globals and holds string-table indices instead of names.  Every node
 carries the source position used for its debug information
 (docs/bytecode.md, "Debug information").
@@ -109,7 +109,7 @@ class Assign:
     """``target = value``; ``target`` is a LocalVar, GlobalVar or Index.
 
     ``preclear`` (local ``var`` declarations only): set the slot to nil before
-    evaluating the initialiser, which may observe it (§2.3.1).
+    evaluating the initialiser, which may observe it.
     """
 
     target: Expr

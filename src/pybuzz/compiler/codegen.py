@@ -1,6 +1,6 @@
 """Code generation: resolved AST -> :class:`~pybuzz.compiler.bytecode.Module`.
 
-Instruction shapes (docs/bytecode.md, reference §10.2 adapted to this VM):
+Instruction shapes (docs/bytecode.md; upstream's code shapes adapted to this VM):
 
 * ``if``: cond; JUMPZ else; then; [JUMP end; else: orelse]; end
 * ``while``: top: cond; JUMPZ end; body; JUMP top; end
@@ -11,7 +11,7 @@ Instruction shapes (docs/bytecode.md, reference §10.2 adapted to this VM):
 * ``t.f = v``: t; PUSHS f; v; TPUT
 * top-level ``return`` is DONE; functions end with RET0, the top level with DONE
 
-Every instruction gets a source position (never "null", defect B32 fixed);
+Every instruction gets a source position (never "null", defect EOF-POSITION fixed);
 a debug entry is written whenever the position changes.
 """
 from __future__ import annotations

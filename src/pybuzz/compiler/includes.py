@@ -1,4 +1,4 @@
-"""Locating Buzz source files (reference §1.9).
+"""Locating Buzz source files for ``include``.
 
 Search order for a name (the same for ``include`` and for the main file):
 

@@ -1,18 +1,18 @@
 """Buzz lexer: source text -> tokens, with ``include`` splicing.
 
-Reference §1.  Source files are byte streams; internally a file is held as a
+Source files are byte streams; internally a file is held as a
 ``str`` decoded with latin-1, so that one character is one byte and columns
 are byte columns exactly as in the reference.  Columns are 0-based, lines
 1-based.
 
 Statement ends (newline, ``;``) are not tokens: the parser ignores them
-everywhere (§1.3) except after a bare ``return`` (defect B13 fixed), so each
+everywhere except after a bare ``return`` (docs/compatibility.md BARE-RETURN), so each
 token instead records in :attr:`Token.nl_before` whether a statement end
 preceded it.
 
-``include "file"`` is handled here, at token level (§1.9): the tokens of the
+``include "file"`` is handled here, at token level: the tokens of the
 included file are spliced in place.  Unlike the reference, only the complete
-word ``include`` is the directive (defect B18 fixed).
+word ``include`` is the directive (defect INCLUDE-WORD fixed).
 """
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ _ID_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 _NUM_RE = re.compile(r"[0-9][0-9.]*")
 _FLOAT_PREFIX_RE = re.compile(r"[0-9]+(?:\.[0-9]*)?")
 
-#: string value of ``include`` directive (whole word only, B18 fixed)
+#: string value of ``include`` directive (whole word only, INCLUDE-WORD fixed)
 INCLUDE_WORD = "include"
 
 
@@ -147,7 +147,7 @@ def compile_error(src: Optional[SourceFile], message: str, pos: Optional[Pos]) -
 # ---------------------------------------------------------------- numbers
 
 def int_literal(digits: str, negative: bool = False) -> int:
-    """Value of an integer literal (§1.6): ``strtoull`` then 32-bit wrap."""
+    """Value of an integer literal: ``strtoull`` then 32-bit wrap."""
     mag = int(digits)
     if mag > 0xFFFFFFFFFFFFFFFF:
         return -1  # strtoull saturates; low 32 bits of ULLONG_MAX
@@ -181,7 +181,7 @@ def _fraction_to_f32(num: int, den: int) -> float:
 
 
 def float_literal(text: str, negative: bool = False) -> float:
-    """Value of a float literal (§1.6): longest decimal prefix, float32 rounding."""
+    """Value of a float literal: longest decimal prefix, float32 rounding."""
     m = _FLOAT_PREFIX_RE.match(text)
     assert m is not None
     s = m.group(0)
@@ -302,7 +302,7 @@ class FileLexer:
         raise self.error(f"Syntax error: unknown character '{shown}' (octal: {o:o}; hex: {o:x})", pos)
 
     def _string(self, pos: Pos) -> Token:
-        """A string literal (§1.7, defects B1/B2 fixed)."""
+        """A string literal (docs/compatibility.md ESCAPE, STRING-NEWLINE)."""
         text = self.text
         quote = text[self.pos]
         start = self.pos + 1
@@ -320,7 +320,7 @@ class FileLexer:
         raw = text[start:p]
         if "\0" in raw:
             raise self.error("Syntax error: string closing quote not found", pos)
-        # count lines spanned by the literal (B2 fixed: newlines are allowed)
+        # count lines spanned by the literal (STRING-NEWLINE fixed: newlines are allowed)
         nls = raw.count("\n")
         if nls:
             self.line += nls
@@ -351,7 +351,7 @@ Resolver = Callable[[str], Optional[str]]
 
 
 class TokenStream:
-    """Tokens of a main file with includes spliced in (§1.9).
+    """Tokens of a main file with includes spliced in.
 
     ``resolve(name)`` returns the canonical path of an include or None;
     ``on_file(path)`` is called for every file that is opened (main first).
@@ -393,7 +393,7 @@ class TokenStream:
                         log.info("Can't find file '%s'", name)
                     raise fl.error(f"Can't read '{name}'", ipos)
                 if path in self.chain:
-                    continue  # include-once rule of the reference (B19): skip only the chain
+                    continue  # include-once rule of the reference (INCLUDE-TWICE): skip only the chain
                 if len(self.stack) >= self.max_depth:
                     raise fl.error(f"Can't read '{name}'", ipos)
                 try:

@@ -1,11 +1,11 @@
-"""Recursive-descent parser for Buzz (reference §2.1, precedence §2.2).
+"""Recursive-descent parser for Buzz (upstream's grammar and precedence).
 
 The parser also does name resolution (locals vs globals, slot allocation,
 captures) and registers strings in the order the reference meets them
-(§5.8 step 1), so its output (:class:`~pybuzz.compiler.ast.Program`) only
+(upstream's compiled-string order), so its output (:class:`~pybuzz.compiler.ast.Program`) only
 needs to be translated to instructions.
 
-Scoping (§4, with defects B11/B14 fixed):
+Scoping (docs/compatibility.md BLOCK-VAR, PARAM-SHADOW):
 
 * top level outside blocks: every variable is global (``var`` included);
   ``self`` is a global there;
@@ -343,7 +343,7 @@ class Parser:
                                    "nil in both", "BARE-RETURN")
             elif t.kind not in _BLOCK_END:
                 self._bare_return = (kw, t)
-            return A.Return(None, kw.pos)  # B13 fixed
+            return A.Return(None, kw.pos)  # BARE-RETURN fixed
         return A.Return(self.condition(), kw.pos)
 
     def command(self) -> A.Stmt:
