@@ -102,3 +102,30 @@ def test_random_upstream_shaped_modules_are_rejected_cleanly(
     data += b"".join(_op(op, arg if op >= 35 else None) for op, arg in code)
     exc = _load_error(data)
     assert isinstance(exc, pybuzz.BuzzBytecodeError), repr(exc)
+    from pybuzz.compiler.bytecode import looks_upstream
+
+    assert (str(exc) == UPSTREAM_MESSAGE) == looks_upstream(data)  # the C and Python rules agree
+
+
+def test_disasm_reports_an_upstream_module(tmp_path: Path) -> None:
+    from pybuzz.compiler import disassemble
+
+    with pytest.raises(pybuzz.BuzzBytecodeError) as info:
+        disassemble(upstream_module())
+    assert str(info.value) == UPSTREAM_MESSAGE
+    (tmp_path / "prog.bo").write_bytes(upstream_module())
+    res = subprocess.run([sys.executable, "-m", "pybuzz", "disasm", "prog.bo"], cwd=tmp_path,
+                         capture_output=True, text=True, check=False)
+    assert res.returncode == 1
+    assert res.stderr == f"pybuzz: prog.bo: {UPSTREAM_MESSAGE}\n"
+
+
+@FUZZ
+@given(st.binary(max_size=80))
+def test_python_and_c_recognisers_agree(data: bytes) -> None:
+    from pybuzz.compiler.bytecode import looks_upstream
+
+    exc = _load_error(b"\x02\x00f\x00g\x00" + data)
+    is_up = looks_upstream(b"\x02\x00f\x00g\x00" + data)
+    assert isinstance(exc, pybuzz.BuzzBytecodeError)
+    assert (str(exc) == UPSTREAM_MESSAGE) == is_up

@@ -82,6 +82,38 @@ class DebugEntry:
     col: int
 
 
+#: the loader's message for a module in upstream Buzz's own format
+UPSTREAM_MESSAGE = ("not a PyBuzz module: this is upstream Buzz bytecode (bzzasm/bzzc output), "
+                    "which PyBuzz does not load; compile the .bzz source with pybuzz "
+                    "(docs/compatibility.md UPSTREAM-BYTECODE)")
+
+
+def looks_upstream(data: bytes) -> bool:
+    """Whether ``data`` has the shape of an upstream Buzz module: a u16 string
+    count, that many NUL-terminated printable strings, then whole byte-code
+    instructions (opcodes 0..46, those from 35 on with a 4-byte argument)
+    starting with the registration prologue (``pushs``, or the ``nop`` ending
+    an empty one) and containing a ``done`` (the C loader's rule)."""
+    if len(data) < 3:
+        return False
+    pos = 2
+    for _ in range(data[0] | data[1] << 8):
+        end = data.find(b"\0", pos)
+        if end < 0 or any(c < 0x20 and c not in (9, 10) for c in data[pos:end]):
+            return False
+        pos = end + 1
+    if pos >= len(data) or data[pos] not in (0, 37):
+        return False
+    done = False
+    while pos < len(data):
+        op = data[pos]
+        if op > 46:
+            return False
+        done = done or op == 1
+        pos += 5 if op >= 35 else 1
+    return pos == len(data) and done
+
+
 @dataclass
 class Module:
     """A compiled Buzz module."""
@@ -132,6 +164,8 @@ class Module:
         """
         data = bytes(data)
         n = len(data)
+        if data[:1] != MAGIC[:1] and looks_upstream(data):
+            raise BuzzBytecodeError(UPSTREAM_MESSAGE)
         if n < _HEADER.size:
             raise BuzzBytecodeError("truncated module: header")
         (magic, major, minor, nstr, ncon, nfun, nhoist, ncode, nfiles, ndebug,
