@@ -318,7 +318,7 @@ def test_budget_limits_a_packet_and_keeps_the_rest_queued(make_hub, lines):
     for _ in range(3):
         sent.append(hub.step(near).sent)
     assert sent == [2, 1, 0]
-    # newest first within one sender and step (reference 6.5.3)
+    # newest first within one sender and step (the incoming-queue order)
     assert lines.lines == ["[R2] t=2 got 2", "[R2] t=2 got 1", "[R2] t=3 got 3"]
 
 

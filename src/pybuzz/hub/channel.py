@@ -7,11 +7,11 @@ and to the neighbour measurements it feeds to the VMs:
   step, as seen by one receiver) is lost.  Draws are independent per
   (sender, receiver, step).  ``0`` delivers everything, ``1`` nothing.
 * ``latency``: extra steps in transit.  With ``latency=0`` a message sent in
-  step *t* is processed at step *t + 1* (reference 6.6); with ``latency=L``
+  step *t* is processed at step *t + 1* (the host's per-step order); with ``latency=L``
   at step *t + 1 + L*.  Receivers are always the robots in range **at send
   time**.
 * ``budget``: the packet size in bytes per robot and step, as the simulator
-  host packs it (reference 6.5.4): 2 bytes of sender id, then per message a
+  host packs it: 2 bytes of sender id, then per message a
   2-byte length and the payload, in priority order, stopping before the
   first message that does not fit (it stays queued for the next step).  A
   message that could never fit (``payload + 4 > budget``) is removed and

@@ -7,7 +7,7 @@
 >>> [vm.globals["x"] for vm in vms]
 [1, 1, 0]
 
-Each :meth:`CommHub.step` follows the per-step life cycle of reference 6.6
+Each :meth:`CommHub.step` follows the per-step life cycle of a Buzz robot host
 for every robot, in the order the robots were added: neighbours (robots
 within ``comm_range`` at the positions given to this step) -> messages
 delivered this step -> process incoming messages -> ``pose`` global ->
@@ -196,7 +196,7 @@ class CommHub:
         """Add a loaded :class:`pybuzz.BuzzVM` (its top level has run).
 
         Registers the recording hooks and, unless ``init=False``, calls the
-        script's ``init()`` (reference 6.6 start-up; a missing ``init`` is an
+        script's ``init()`` (the host's start-up; a missing ``init`` is an
         error, as in robot hosts).  A failure makes the robot failed (see
         :attr:`errors`), it is still added.  Returns ``vm``.
         """
@@ -333,7 +333,7 @@ class CommHub:
         return out
 
     def sent_messages(self, robot_id: int) -> list[bytes]:
-        """The messages (wire bytes, reference 6.5) robot ``robot_id`` sent in the last step."""
+        """The messages (their wire bytes) robot ``robot_id`` sent in the last step."""
         out = self._last_out
         if out is None:
             return []

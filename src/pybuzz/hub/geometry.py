@@ -4,7 +4,7 @@
 with :class:`scipy.spatial.cKDTree` and returns them as a CSR adjacency
 (row ``i``: the robots robot ``i`` sees, sorted by robot id; built in C by
 :mod:`pybuzz.hub._geometry`) with, for every entry, the quantities a
-range-and-bearing sensor reports (reference 6.3):
+range-and-bearing sensor reports (the ``neighbors`` structure):
 
 * ``distance`` -- Euclidean distance (metres, the unit of the positions);
 * ``azimuth`` -- angle in the observer's horizontal (XY) plane,
