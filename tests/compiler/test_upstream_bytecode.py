@@ -59,7 +59,7 @@ def test_cli_run_reports_an_upstream_module(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, "-m", "pybuzz", "run", "prog.bo"], cwd=tmp_path,
                          capture_output=True, text=True, check=False)
     assert res.returncode == 1
-    assert res.stderr == f"pybuzz: prog.bo: {UPSTREAM_MESSAGE}\n"
+    assert res.stderr == f"pybuzz run: prog.bo: {UPSTREAM_MESSAGE}\n"
 
 
 # ------------------------------------------------------- fuzzing the recogniser
@@ -117,7 +117,7 @@ def test_disasm_reports_an_upstream_module(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, "-m", "pybuzz", "disasm", "prog.bo"], cwd=tmp_path,
                          capture_output=True, text=True, check=False)
     assert res.returncode == 1
-    assert res.stderr == f"pybuzz: prog.bo: {UPSTREAM_MESSAGE}\n"
+    assert res.stderr == f"pybuzz disasm: prog.bo: {UPSTREAM_MESSAGE}\n"
 
 
 @FUZZ
