@@ -26,12 +26,12 @@ import logging
 import math
 import os
 import sys
-from typing import Any, Callable, NoReturn, Optional, Sequence, TextIO
+from typing import Any, Callable, NoReturn, Optional, TextIO
 
 __all__ = ["UsageError", "CommandError", "Parser", "HelpFormatter", "int_range", "float_range",
            "positive_int", "nonneg_int", "positive_float", "nonneg_float", "probability",
            "port", "check_output_file", "check_output_dir", "check_input_file",
-           "report_error", "EXIT_FAILURE", "EXIT_USAGE"]
+           "report_error", "run_command", "split_names", "EXIT_FAILURE", "EXIT_USAGE"]
 
 logger = logging.getLogger("pybuzz.cli")
 

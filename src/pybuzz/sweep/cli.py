@@ -86,7 +86,7 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     """Execute ``pybuzz sweep ...``; returns the exit status."""
     out = stdout if stdout is not None else sys.stdout
     err = stderr if stderr is not None else sys.stderr
-    from .config import SweepConfigError, load
+    from .config import SweepConfigError
 
     if args.report is not None:
         if args.config is not None:
