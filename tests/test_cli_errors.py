@@ -205,3 +205,13 @@ def test_quick_commands_import_only_what_they_need(tmp_path: Path) -> None:
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                          text=True, timeout=120)
     assert res.stdout.splitlines()[-1] == "0 []", res.stderr
+
+
+def test_link_errors_are_explained() -> None:
+    from pybuzz.groundstation.cli_fly import explain_link_error
+
+    assert explain_link_error("No module named 'cflib'") == (
+        "Crazyflie URIs need cflib: pip install 'pybuzz[crazyflie]'")
+    assert explain_link_error("emu://9: connection failed: No driver found or malformed URI: "
+                              "emu://9") == "emu://9: malformed URI"
+    assert explain_link_error("emu://1: no answer within 0.5 s") == "emu://1: no answer within 0.5 s"

@@ -149,6 +149,10 @@ class _StatusPrinter:
 
 def explain_link_error(text: str) -> str:
     """A cflib connection failure in words a user can act on."""
+    if "No module named 'cflib'" in text:
+        return "Crazyflie URIs need cflib: pip install 'pybuzz[crazyflie]'"
+    if "No module named 'pymavlink'" in text:
+        return "MAVLink URIs need pymavlink: pip install 'pybuzz[mavlink]'"
     if "Cannot find a Crazyradio Dongle" in text:
         return (text.split(": ", 1)[0] + ": no Crazyradio dongle found (plug one in; "
                 "emu://N flies an emulated Crazyflie)")
