@@ -82,10 +82,22 @@ def layout_positions(n: int, layout: str, spacing: float,
     return pos
 
 
+def _value_text(a: Any) -> str:
+    """A hook argument as the script wrote it: ``nil``, ``1``, ``0.5``, ``'s'``, ``table``."""
+    if a is None:
+        return "nil"
+    if isinstance(a, str):
+        return repr(a)
+    if isinstance(a, float):
+        return f"{a:g}"
+    if isinstance(a, int):
+        return str(a)
+    return type(a).__name__
+
+
 def _call_text(args: tuple[Any, ...]) -> str:
-    return "(" + ", ".join("nil" if a is None else repr(a) if isinstance(a, str)
-                           else f"{a:g}" if isinstance(a, float) else str(a)
-                           if isinstance(a, int) else type(a).__name__ for a in args) + ")"
+    """``(1, nil)`` for the arguments of a hook call."""
+    return "(" + ", ".join(_value_text(a) for a in args) + ")"
 
 
 class Kinematics:
