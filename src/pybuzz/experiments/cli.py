@@ -118,6 +118,10 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     out.write(markdown_table(result.table))
     out.write("\n")
     out.write(study_comparison(result))
+    w0, w1 = base.window_start, base.window_start + base.window
+    out.write(f"\nEach flight is analysed from {w0:g} s to {w1:g} s: python -m pybuzz.analysis "
+              f"-c NAME {args.out}/trajectories/FILE.csv ... --window {w0:g},{w1:g} computes "
+              "the table from the trajectories.\n")
     worst = min(f.min_separation for fl in result.flights.values() for f in fl)
     limited = sum(f.thrust_limited for fl in result.flights.values() for f in fl)
     out.write(f"\n{sum(len(fl) for fl in result.flights.values())} flights in "
