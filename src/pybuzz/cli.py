@@ -25,7 +25,7 @@ from typing import Callable, Sequence
 
 from . import __version__
 from .cliutil import (CommandError, Parser, check_input_file, check_output_file, int_range,
-                      positive_int, run_command)
+                      positive_int, run_command, setup_logging)
 from .errors import BuzzBytecodeError, BuzzRuntimeError
 
 log = logging.getLogger("pybuzz.cli")
@@ -258,9 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     words = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(words)
     args = parser.parse_args(words)
-    if args.verbose:
-        logging.basicConfig(level=logging.DEBUG if args.verbose > 1 else logging.INFO,
-                            format="%(name)s: %(message)s")
+    setup_logging(int(args.verbose), args.command)
     return run_command(args.func, args, args.command, verbose=bool(args.verbose))
 
 

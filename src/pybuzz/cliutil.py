@@ -31,7 +31,7 @@ from typing import Any, Callable, NoReturn, Optional, TextIO
 __all__ = ["UsageError", "CommandError", "Parser", "HelpFormatter", "int_range", "float_range",
            "positive_int", "nonneg_int", "positive_float", "nonneg_float", "probability",
            "port", "check_output_file", "check_output_dir", "check_input_file",
-           "report_error", "run_command", "split_names", "EXIT_FAILURE", "EXIT_USAGE"]
+           "report_error", "run_command", "setup_logging", "split_names", "EXIT_FAILURE", "EXIT_USAGE"]
 
 logger = logging.getLogger("pybuzz.cli")
 
@@ -237,6 +237,25 @@ def report_error(exc: BaseException, command: str, *, verbose: bool = False,
     out.write(f"{prog}: {text}\n")
     out.flush()
     return status
+
+
+def setup_logging(verbose: int, command: str) -> None:
+    """Log output of a ``pybuzz`` command on standard error: warnings as
+    ``pybuzz COMMAND: message``; with ``-v`` PyBuzz's INFO lines too (named by
+    logger), with ``-vv`` DEBUG and the INFO lines of cflib, which otherwise
+    stays at WARNING (its connection chatter would drown everything).  Leaves
+    an already configured root logger (an embedding program, pytest) alone."""
+    root = logging.getLogger()
+    if root.handlers:
+        return
+    handler = logging.StreamHandler(sys.stderr)
+    prog = f"pybuzz {command}" if command else "pybuzz"
+    handler.setFormatter(logging.Formatter(
+        "%(name)s: %(message)s" if verbose else f"{prog}: %(message)s"))
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if verbose > 1 else logging.INFO if verbose else logging.WARNING)
+    if verbose < 2:
+        logging.getLogger("cflib").setLevel(logging.WARNING)
 
 
 def run_command(func: Callable[[argparse.Namespace], int], args: argparse.Namespace,

@@ -188,7 +188,8 @@ class _FlyLogFilter(logging.Filter):
             return False
         if self.reraised and any(isinstance(a, BaseException) for a in args):
             return False
-        if args and isinstance(args[0], str) and record.msg.startswith("%s: "):
+        if record.levelno >= logging.WARNING and args and isinstance(args[0], str) \
+                and record.msg.startswith("%s: "):
             rest = _ROBOT_TAG.sub("", record.msg % (("",) + args[1:]))
             key = (record.msg, rest)
             first = self._seen.get(key)
