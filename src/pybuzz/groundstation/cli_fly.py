@@ -158,6 +158,10 @@ class _StatusPrinter:
 
 def explain_link_error(text: str) -> str:
     """A cflib connection failure in words a user can act on."""
+    if "No module named 'cflib'" in text:
+        return "Crazyflie URIs need cflib: pip install 'pybuzz[crazyflie]'"
+    if "No module named 'pymavlink'" in text:
+        return "MAVLink URIs need pymavlink: pip install 'pybuzz[mavlink]'"
     if "Cannot find a Crazyradio Dongle" in text:
         return (text.split(": ", 1)[0] + ": no Crazyradio dongle found (plug one in; "
                 "emu://N flies an emulated Crazyflie)")
@@ -193,7 +197,8 @@ class _FlyLogFilter(logging.Filter):
             return False
         if self.reraised and any(isinstance(a, BaseException) for a in args):
             return False
-        if args and isinstance(args[0], str) and record.msg.startswith("%s: "):
+        if record.levelno >= logging.WARNING and args and isinstance(args[0], str) \
+                and record.msg.startswith("%s: "):
             rest = _ROBOT_TAG.sub("", record.msg % (("",) + args[1:]))
             key = (record.msg, rest)
             first = self._seen.get(key)
