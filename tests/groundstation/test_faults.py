@@ -62,6 +62,26 @@ FAULTS: Dict[str, Any] = {
 }
 
 
+class FaultyTelemetry(FakeLink):
+    """A FakeLink whose telemetry goes wrong (:meth:`fault`) after ``after``
+    seconds of its own, virtual time."""
+
+    after = 2.0
+    t = 0.0
+
+    def step(self, dt: float) -> None:
+        super().step(dt)
+        self.t += dt
+
+    @property
+    def state(self) -> Any:  # type: ignore[override]
+        st = super().state
+        return self.fault(st) if self.t > self.after else st
+
+    def fault(self, st: Any) -> Any:
+        raise NotImplementedError
+
+
 def _script(fault: str) -> str:
     return SCRIPT.replace("function fault() {}", fault)
 
@@ -123,21 +143,11 @@ def test_hold_policy_keeps_the_faulty_vehicle_in_place(emu_index) -> None:
 def test_unknown_position_is_nobodys_neighbour_and_lands_after_the_timeout() -> None:
     clk = VirtualClock()
 
-    class NanLink(FakeLink):
+    class NanLink(FaultyTelemetry):
         """Telemetry whose position becomes NaN (a lost estimate) after 2 s."""
 
-        t = 0.0
-
-        def step(self, dt: float) -> None:
-            super().step(dt)
-            self.t += dt
-
-        @property
-        def state(self):  # type: ignore[override]
-            st = super().state
-            if self.t > 2.0:
-                return dataclasses.replace(st, position=np.full(3, np.nan))
-            return st
+        def fault(self, st: Any) -> Any:
+            return dataclasses.replace(st, position=np.full(3, np.nan))
 
     links = [FakeLink("fake://0", (0, 0, 0)), NanLink("fake://1", (0.3, 0, 0)),
              FakeLink("fake://2", (4, 0, 0))]
@@ -168,23 +178,16 @@ function step() { n = neighbors.count()  known = (pose != nil) }"""
 def test_stale_telemetry_lands_that_vehicle() -> None:
     clk = VirtualClock()
 
-    class Frozen(FakeLink):
-        frozen_at = 1.5
-        t = 0.0
+    class Frozen(FaultyTelemetry):
+        """Telemetry that stops coming after 1.5 s (the same timestamp forever)."""
+
+        after = 1.5
         stamp = None
 
-        def step(self, dt: float) -> None:
-            super().step(dt)
-            self.t += dt
-
-        @property
-        def state(self):  # type: ignore[override]
-            st = super().state
-            if self.t > self.frozen_at:
-                if self.stamp is None:
-                    self.stamp = st.timestamp
-                return dataclasses.replace(st, timestamp=self.stamp)
-            return st
+        def fault(self, st: Any) -> Any:
+            if self.stamp is None:
+                self.stamp = st.timestamp
+            return dataclasses.replace(st, timestamp=self.stamp)
 
     a, b = FakeLink("fake://0", (0, 0, 0)), Frozen("fake://1", (1.2, 0, 0))
     for f in (a, b):

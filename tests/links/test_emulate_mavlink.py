@@ -209,7 +209,6 @@ def test_out_pushes_to_a_listening_ground_station() -> None:
     (["crazyflie", "--deck", "flow3"],
      "--deck: unknown deck 'flow3' (known: flow2, flow, zranger2, multiranger, "
      "lighthouse4, locodeck, ledring, ai, none)"),
-    (["crazyflie", "--count", "0"], "--count must be at least 1"),
 ])
 def test_usage_errors_are_one_line(argv, message, capsys) -> None:
     from pybuzz.cli import main

@@ -191,13 +191,14 @@ def test_a_killed_worker_does_not_lose_or_duplicate_runs(tmp_path: Path,
     assert len(set(traced(trace))) == 24
 
 
-def test_pybuzz_sweep_is_the_function_and_the_package_is_callable(tmp_path: Path) -> None:
-    import pybuzz.sweep.config  # noqa: F401  (makes pybuzz.sweep the package)
+def test_pybuzz_run_sweep_is_the_function_and_pybuzz_sweep_the_package(tmp_path: Path) -> None:
+    import pybuzz.sweep.config  # noqa: F401  (importing a submodule does not shadow anything)
 
-    res = pybuzz.sweep(toy(seeds=1), out=tmp_path / "r", backend="inprocess", progress=False)
+    assert pybuzz.sweep is sys.modules["pybuzz.sweep"] and not callable(pybuzz.sweep)
+    res = pybuzz.run_sweep(toy(seeds=1), out=tmp_path / "r", backend="inprocess", progress=False)
     assert res.ok == 4
     with pytest.raises(SweepConfigError, match="missing key 'seeds'"):
-        pybuzz.sweep({"experiment": "toy"}, out=tmp_path / "x")
+        pybuzz.run_sweep({"experiment": "toy"}, out=tmp_path / "x")
 
 
 def test_out_dir_of_another_experiment_is_refused(tmp_path: Path) -> None:

@@ -69,7 +69,7 @@ from ..loader import load_module
 from ..robot import Command
 from .clock import Clock, VirtualClock, WallClock
 from .localisation import Localisation
-from .mocap import IdentityLost, MarkerTracker
+from .mocap import TRACKING, IdentityLost, MarkerTracker
 from .safety import SafetyConfig, SafetyFilter
 
 __all__ = ["GroundStation", "Vehicle", "VehicleStatus", "FlightReport", "GroundStationError"]
