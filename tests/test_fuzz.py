@@ -40,6 +40,8 @@ import pybuzz
 import pybuzz.compiler
 from pybuzz.compiler.opcodes import OPS
 
+pytestmark = [pytest.mark.fuzz]
+
 EXAMPLES = int(os.environ.get("PYBUZZ_FUZZ_EXAMPLES", "400"))
 #: The default run is reproducible (CI); a run with PYBUZZ_FUZZ_EXAMPLES explores new inputs.
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
@@ -924,6 +926,7 @@ def programs(draw: st.DrawFn) -> str:
 
 @FUZZ
 @given(programs())
+@pytest.mark.slow
 def test_random_programs(src: str) -> None:
     runs = []
     for load_bytes in (False, True):

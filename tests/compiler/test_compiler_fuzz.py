@@ -5,6 +5,8 @@ and survives a to_bytes/from_bytes round trip.
 """
 from __future__ import annotations
 
+import pytest
+
 import contextlib
 import os
 import tempfile
@@ -16,6 +18,8 @@ from hypothesis import strategies as st
 from pybuzz.compiler import Module, compile_module
 from pybuzz.compiler.includes import STDLIB_DIR
 from pybuzz.errors import BuzzCompileError
+
+pytestmark = [pytest.mark.fuzz]
 
 SETTINGS = settings(max_examples=300, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
 

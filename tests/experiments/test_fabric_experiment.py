@@ -20,6 +20,8 @@ from pybuzz.experiments.fabric.flight import controller_globals, run_flight
 from pybuzz.experiments.fabric.protocol import (ProtocolResult, protocol_flights, run_protocol,
                                                 write_outputs)
 
+pytestmark = [pytest.mark.slow]
+
 #: a shorter flight than the protocol's (the window stays the study's 7 s)
 SHORT = dict(takeoff_duration=2.0, hover_duration=0.3, settle=1.5, tail=0.0)
 SEEDS = [flight_seed(11, i) for i in range(8)]

@@ -18,6 +18,8 @@ from pybuzz.groundstation import (GroundStation, IdentityLost, SafetyConfig,  # 
                                   VirtualClock)
 from pybuzz.links import LinkTimeout  # noqa: E402
 
+pytestmark = [pytest.mark.flight]
+
 
 class Recorder:
     """status= callback: the emulators' true positions at every flying tick."""

@@ -13,6 +13,8 @@ pytest.importorskip("pymavlink")
 from pybuzz.groundstation import GroundStation  # noqa: E402
 from pybuzz.links import LinkTimeout  # noqa: E402
 
+pytestmark = [pytest.mark.slow, pytest.mark.flight]
+
 
 @pytest.fixture
 def copters():

@@ -1,6 +1,8 @@
 """Random and mutated message bytes fed to a VM through the hub: errors only, no crash."""
 from __future__ import annotations
 
+import pytest
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -8,6 +10,8 @@ from hypothesis import strategies as st
 import pybuzz
 from pybuzz._bvm import BuzzModule
 from pybuzz.compiler import compile_source
+
+pytestmark = [pytest.mark.fuzz]
 
 RECEIVER = BuzzModule(compile_source("""
 v = stigmergy.create(7)

@@ -23,6 +23,8 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie  # noqa: E402
 
 from pybuzz.links.crazyflie import init_cflib  # noqa: E402
 
+pytestmark = [pytest.mark.slow, pytest.mark.flight]
+
 
 def _uri(line: str) -> str:
     return line.split(": ", 1)[1]

@@ -39,6 +39,7 @@ def test_cflib_sync_connect_params_log_and_high_level_over_emu(emu_swarm) -> Non
         assert wait_for(lambda: v.position[2] < 0.02 and not v.motors_on, 2.5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("transport", ["emu", "udp"])
 def test_crazyflie_link_takeoff_stream_land(emu_swarm, transport: str) -> None:
     v = emu_swarm[1]

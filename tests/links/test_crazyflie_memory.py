@@ -159,6 +159,7 @@ def _track(v, plan_seconds: float) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_upload_figure8_and_fly_it_relative_reversed_and_slowed(emu_swarm) -> None:
     pytest.importorskip("cflib")
     from cflib.crazyflie import Crazyflie
@@ -212,6 +213,7 @@ def test_upload_figure8_and_fly_it_relative_reversed_and_slowed(emu_swarm) -> No
         assert v.plan is None and not v.motors_on
 
 
+@pytest.mark.slow
 @pytest.mark.slow
 def test_compressed_trajectory_through_cflib(emu_swarm) -> None:
     pytest.importorskip("cflib")

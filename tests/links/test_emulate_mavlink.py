@@ -94,6 +94,7 @@ def _fly_guided(gcs: Gcs, sysid: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_emulate_mavlink_serves_two_copters_and_reconnects() -> None:
     port = free_udp_port()
     with served(["mavlink", "--count", "2", "--port", str(port), "--spacing", "3"], 2) as lines:
@@ -127,6 +128,7 @@ def test_emulate_mavlink_serves_two_copters_and_reconnects() -> None:
             gcs.close()
 
 
+@pytest.mark.slow
 @pytest.mark.slow
 def test_set_position_target_frames_and_params() -> None:
     with EmulatedCopter(climb_rate=3.0, max_speed=5.0) as cop:

@@ -23,6 +23,7 @@ def test_frame_conversions() -> None:
     assert yaw_enu_to_ned(math.pi / 2) == pytest.approx(0.0)      # north
 
 
+@pytest.mark.slow
 def test_mode_arm_takeoff_targets_land() -> None:
     with EmulatedCopter(climb_rate=2.0, max_speed=4.0) as cop:
         link = MavlinkLink(cop.uri, rate=10)

@@ -5,6 +5,8 @@ import pytest
 
 from links_helpers import free_udp_port, served, wait_for
 
+pytestmark = [pytest.mark.slow, pytest.mark.flight]
+
 pytest.importorskip("cflib")
 
 

@@ -51,6 +51,7 @@ def test_strip_hanging_between_two_points_is_a_catenary() -> None:
     assert -F[ends, 2].sum() == pytest.approx(w_free, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_fabric_under_three_corners_vs_catenary() -> None:
     """Three corners of a triangular fabric (10 nodes per side) held at 70 % of
     the flat corner-to-centre distance L.  The paper's model treats each
@@ -141,6 +142,7 @@ def test_lines_pull_but_never_push() -> None:
         c.set_anchors(np.zeros((2, 3)))
 
 
+@pytest.mark.slow
 def test_wind_drag_pushes_the_sheet_downwind() -> None:
     c, _ = hanging_triangle(6, 0.7)
     c.relax()
@@ -167,6 +169,7 @@ def test_ou_turbulence_statistics_and_seed() -> None:
     assert r == pytest.approx(math.exp(-1.0), abs=0.1)
 
 
+@pytest.mark.slow
 def test_three_uav_flight_is_fast_and_holds_the_fabric() -> None:
     """20 s of a 3-UAV fabric flight at 100 Hz (cloth 28 nodes, OU wind)."""
     R = 0.2

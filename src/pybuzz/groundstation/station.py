@@ -55,6 +55,7 @@ import logging
 import math
 from concurrent.futures import Future, ThreadPoolExecutor
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -256,8 +257,8 @@ class GroundStation:
     status:
         ``callable(station)`` after every tick (the CLI's status line).
     log:
-        ``log(robot_id, line)`` for the scripts' ``log()``; default: the
-        ``pybuzz.groundstation`` logger.
+        ``log(robot_id, line)`` for the scripts' ``log()``; default: printed
+        on standard output as ``[R<id>] line``.
     vm_kwargs:
         More arguments for every :class:`pybuzz.BuzzVM` (``memory_limit``,
         ``max_depth`` ...).
@@ -620,7 +621,8 @@ class GroundStation:
         user = self.log
         if user is not None:
             return lambda line: user(rid, line)
-        return lambda line: logger.info("[R%d] %s", rid, line)
+        prefix = f"[R{rid}] "          # as CommHub and pybuzz fly print them
+        return lambda line: sys.stdout.write(prefix + line + "\n")
 
     # ------------------------------------------------------------------ sensing
     def _sense(self) -> None:
