@@ -2,7 +2,8 @@
 
 ::
 
-    pybuzz experiment fabric [--flights 5] [--seed S] [--out DIR] [--jobs N]
+    pybuzz experiment fabric [--design study|factorial] [--flights 5] [--seed S]
+                             [--out DIR] [--jobs N]
                              [--fabric-mass KG] [--measured-payload]
                              [--station groundstation|direct] [--scripts DIR]
                              [--no-plots] [--no-progress]
@@ -12,7 +13,11 @@ fabrics using micro-UAVs" (1 flight without fabric nor formation control,
 ``--flights`` spring-damper, ``--flights`` Lennard-Jones; 3 emulated
 Crazyflies each) and writes the correlation table, per-controller mu and
 sigma, plots and raw trajectories into ``--out`` (default
-``fabric-results``); the table is also printed.  A fabric heavier than the
+``fabric-results``); the table is also printed.  ``--design factorial``
+flies instead the controlled 2 x 3 design (fabric with/without x controller
+none/spring-damper/Lennard-Jones, ``--flights`` per cell on common seeds,
+:mod:`pybuzz.experiments.fabric.factorial`) and writes ``factorial.csv``,
+``factorial.md`` (printed too) and ``plots/factorial.png``.  A fabric heavier than the
 fleet can lift is refused (exit status 2) before anything flies.
 
 The module exposes :func:`add_parser` (registers ``experiment`` on an
@@ -42,8 +47,13 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                     "control, N spring-damper and N Lennard-Jones flights of 3 emulated "
                     "Crazyflies; writes the correlation table, mu/sigma, plots and "
                     "trajectories.")
+    f.add_argument("--design", choices=("study", "factorial"), default="study",
+                   help="study: the study's 1 + N + N protocol (default); factorial: fabric "
+                        "{with, without} x controller {none, spring_damper, lennard_jones}, "
+                        "N flights per cell on common seeds")
     f.add_argument("--flights", type=int, default=5,
-                   help="flights per formation controller (default 5)")
+                   help="flights per formation controller, or per cell of the factorial "
+                        "design (default 5)")
     f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
     f.add_argument("--out", default="fabric-results", metavar="DIR",
                    help="output directory (default fabric-results)")
@@ -104,6 +114,17 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
         err.write("pybuzz experiment fabric: matplotlib is not installed: no plots "
                   "(pip install 'pybuzz[plot]')\n")
         plots = False
+    if args.design == "factorial":
+        from .fabric.factorial import factorial_markdown, run_factorial, write_factorial
+
+        fres = run_factorial(args.flights, args.seed, base, jobs=args.jobs,
+                             progress=not args.no_progress, scripts_dir=args.scripts)
+        fpaths = write_factorial(fres, args.out, plots=plots)
+        out.write(factorial_markdown(fres))
+        n = sum(len(fl) for fl in fres.cells.values())
+        out.write(f"\n{n} flights in {fres.wall_time:.1f} s; {len(fpaths)} files in "
+                  f"{args.out}\n")
+        return 0
     result = run_protocol(args.flights, args.seed, base, jobs=args.jobs,
                           progress=not args.no_progress, scripts_dir=args.scripts)
     paths = write_outputs(result, args.out, plots=plots)
