@@ -47,13 +47,18 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                     "control, N spring-damper and N Lennard-Jones flights of 3 emulated "
                     "Crazyflies; writes the correlation table, mu/sigma, plots and "
                     "trajectories.")
-    f.add_argument("--design", choices=("study", "factorial"), default="study",
+    f.add_argument("--design", choices=("study", "factorial", "sensitivity"), default="study",
                    help="study: the study's 1 + N + N protocol (default); factorial: fabric "
                         "{with, without} x controller {none, spring_damper, lennard_jones}, "
-                        "N flights per cell on common seeds")
-    f.add_argument("--flights", type=int, default=5,
+                        "N flights per cell on common seeds; sensitivity: one factor at a "
+                        "time (--plan)")
+    f.add_argument("--flights", type=int, default=None,
                    help="flights per formation controller, or per cell of the factorial "
-                        "design (default 5)")
+                        "design (default 5), or per level of the sensitivity plan (default: "
+                        "the plan's seeds)")
+    f.add_argument("--plan", default=None, metavar="TOML",
+                   help="sensitivity plan (e.g. examples/fabric_sensitivity.toml; default: "
+                        "the same plan built in)")
     f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
     f.add_argument("--out", default="fabric-results", metavar="DIR",
                    help="output directory (default fabric-results)")
@@ -89,6 +94,10 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     from .fabric.protocol import run_protocol, study_comparison, write_outputs
     from ..analysis.tables import markdown_table
 
+    if args.design == "sensitivity":
+        return _run_sensitivity(args, out, err)
+    if args.flights is None:
+        args.flights = 5
     if args.flights < 1 or args.jobs < 1:
         err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
         return 2
@@ -136,4 +145,39 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     out.write(f"\n{sum(len(fl) for fl in result.flights.values())} flights in "
               f"{result.wall_time:.1f} s; closest approach {worst * 100:.1f} cm; "
               f"{limited} flight(s) at the thrust limit; {len(paths)} files in {args.out}\n")
+    return 0
+
+
+def _run_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """``--design sensitivity``: fly the plan, write and print the report."""
+    import dataclasses
+
+    from .fabric.sensitivity import load_plan, run_sensitivity, write_sensitivity
+
+    if (args.flights is not None and args.flights < 1) or args.jobs < 1:
+        err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
+        return 2
+    try:
+        plan = load_plan(args.plan)
+        if args.flights is not None:
+            from .fabric.config import flight_seed
+
+            plan = dataclasses.replace(plan, seeds=tuple(flight_seed(plan.seed, i)
+                                                         for i in range(args.flights)))
+        base = dict(plan.base)
+        base.setdefault("station", args.station)      # the plan's own station wins
+        plan = dataclasses.replace(plan, base=tuple(sorted(base.items())))
+    except (OSError, ValueError) as exc:
+        err.write(f"pybuzz experiment fabric: {exc}\n")
+        return 2
+    plots = not args.no_plots
+    if plots and importlib.util.find_spec("matplotlib") is None:
+        err.write("pybuzz experiment fabric: matplotlib is not installed: no plots\n")
+        plots = False
+    res = run_sensitivity(plan, jobs=args.jobs, progress=not args.no_progress)
+    paths = write_sensitivity(res, args.out, plots=plots)
+    from .fabric.sensitivity import sensitivity_markdown
+
+    out.write(sensitivity_markdown(res))
+    out.write(f"{len(paths)} files in {args.out}\n")
     return 0

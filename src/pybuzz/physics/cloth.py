@@ -14,7 +14,9 @@ Model
   relative to the wind (plus a small skin-friction term on the tangential
   component), shared equally by its three vertices, evaluated at the start
   of every integration step.  The wind is any model of
-  :mod:`pybuzz.physics.wind` (e.g. seeded Ornstein-Uhlenbeck turbulence).
+  :mod:`pybuzz.physics.wind` (e.g. seeded Ornstein-Uhlenbeck turbulence),
+  plus an optional spatially varying ``local_air`` averaged over each
+  triangle's centroid and vertices (the rotors' downwash, :mod:`pybuzz.physics.downwash`).
 * **Lines** (the fishing line of the study): a line ties a particle to an
   *anchor* (a UAV).  It is inextensible-when-taut: a very stiff one-sided
   spring with a dashpot (2000 N/m by default: 0.02 mm of stretch under the
@@ -41,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -154,6 +156,7 @@ class Cloth:
         mass: particle masses (N,).
         corners: named particle indices of the sheet's corners.
         wind: the wind model (:class:`~pybuzz.physics.wind.NoWind` by default).
+        local_air: optional spatially varying air (see the attribute's comment).
         time: simulated time (s).
     """
 
@@ -183,6 +186,10 @@ class Cloth:
         self.sheet_mass = self.total_mass * share / share.sum()
         self.corners = dict(corners or {})
         self.wind: WindModel = wind if wind is not None else NoWind()
+        #: optional spatially varying air added to the uniform wind: a callable
+        #: (M, 3) points -> (M, 3) air velocities; a triangle feels the mean of
+        #: its values at the centroid and the three vertices (e.g. :meth:`pybuzz.physics.downwash.Downwash.velocity_at`)
+        self.local_air: Optional[Callable[[np.ndarray], np.ndarray]] = None
         self.time = 0.0
         self.pinned = np.zeros(n, dtype=bool)
         # lines
@@ -332,6 +339,11 @@ class Cloth:
         Y = self._tri_gather @ self._state
         e1 = Y[:T, :3]
         e2 = Y[T:2 * T, :3]
+        if self.local_air is not None:
+            # the triangle's mean air: its centroid and its three vertices
+            # (a jet narrower than a triangle is not all-or-nothing)
+            at_v = self.local_air(self.x)
+            w = w + 0.25 * (self.local_air(Y[2 * T:, :3]) + at_v[self.tris].sum(axis=1))
         vrel = Y[2 * T:, 3:] - w
         nrm = np.empty((T, 3))
         nrm[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]

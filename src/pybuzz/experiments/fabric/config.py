@@ -21,7 +21,7 @@ import numpy as np
 from ...analysis.deviation import Cooperation
 
 __all__ = ["FlightConfig", "FlightResult", "PayloadTooHeavy", "check_payload", "CONDITIONS",
-           "CONTROLLERS", "CRAZYFLIE_MASS", "CRAZYFLIE_LIFT", "PAYLOAD_SPEC", "PAYLOAD_MEASURED",
+           "CONTROLLERS", "DESIGN_GAIN", "CRAZYFLIE_MASS", "CRAZYFLIE_LIFT", "PAYLOAD_SPEC", "PAYLOAD_MEASURED",
            "MARKER_MASS"]
 
 #: Crazyflie 2.x mass and maximum take-off mass (kg), BitCraze specification
@@ -32,6 +32,8 @@ PAYLOAD_SPEC = CRAZYFLIE_LIFT - CRAZYFLIE_MASS
 PAYLOAD_MEASURED = 0.018
 #: the Optitrack marker every Crazyflie carries (kg)
 MARKER_MASS = 0.0001
+#: the formation gain (m/s per N) at which the "flown" tuning is designed
+DESIGN_GAIN = 30.0
 
 #: controller name -> Buzz script file (in ``buzz_scripts/``); ``none`` flies
 #: spring_damper.bzz with the formation term off (``w_form = 0``): constant
@@ -103,9 +105,20 @@ class FlightConfig:
     #: directly; no cflib needed)
     station: str = "groundstation"
     #: formation tuning: velocity command per newton of formation force
-    #: (m/s/N, see tuning.to_script_units) and the estimator's time constant (s)
+    #: (m/s/N, see tuning.to_script_units) and the estimator's time constant (s).
+    #: The "flown" tuning is designed at DESIGN_GAIN: another gain multiplies
+    #: the loop gain by gain / DESIGN_GAIN (a gain sweep is a loop-gain sweep).
     gain: float = 30.0
     tau: float = 1.0
+    #: how k, B, eps are chosen: "flown" (default: critically damped for the
+    #: loop as flown, velocity setpoints through the on-board controller,
+    #: :func:`.loop.tune_flown`) or "study" (the study's closed forms for a
+    #: force on the 27 g Crazyflie, :func:`.tuning.tune_for_payload`)
+    tuning: str = "flown"
+    #: the payload stiffness k_p the "study" tuning starts from: "catenary"
+    #: (the study's analytic model) or "measured" (finite difference of the
+    #: simulated cloth's line forces, :func:`.tuning.measured_k_p`)
+    k_p_source: str = "catenary"
     #: explicit formation parameters in the scripts' units (see
     #: tuning.script_globals): spring constant k, damping B, Lennard-Jones
     #: epsilon and sigma (m).  None (the default) = tuned from the payload.
@@ -115,15 +128,28 @@ class FlightConfig:
     sigma: Optional[float] = None
     #: altitude hold of the velocity mode: vz = k_alt (h - z) (1/s)
     k_alt: float = 2.0
-    #: air around the sheet (the Crazyflies' downwash and the arena's drafts):
+    #: the arena's air (drafts; the study does not measure it: chosen levels):
     #: Ornstein-Uhlenbeck turbulence sigma (m/s per axis) and correlation time
-    #: (s), gust rate (1/s) and peak (m/s); it acts on the fabric, and on the
-    #: Crazyflies' own drag only if ``air_on_uavs``
+    #: (s), gust rate (1/s) and peak (m/s), all velocities multiplied by
+    #: ``wind_scale``; it acts on the fabric, and on the Crazyflies' own drag
+    #: if ``air_on_uavs``
     turbulence: tuple[float, float, float] = (0.3, 0.3, 0.1)
     turbulence_time: float = 0.5
     gust_rate: float = 0.2
     gust_peak: float = 0.3
-    air_on_uavs: bool = False
+    wind_scale: float = 1.0
+    air_on_uavs: bool = True
+    #: the rotors' downwash on the fabric (pybuzz.physics.downwash): velocity
+    #: scale (1 = momentum theory from each Crazyflie's thrust, 0 = off) and
+    #: turbulent intensity of each wake (standard deviation, fraction).  A
+    #: chosen level: at 1.0 the inner rotors' jets load the sheet's corner
+    #: triangles with ~5 g on average (peaks ~19 g), more than the fleet's
+    #: lift margin, and the emulated fleet saturates and collapses, which the
+    #: study's did not; at 0.5 flights without formation control (the robots
+    #: drift together, the slackening sheet falls into the jets) still do
+    #: (3 of 8); 0.25 is safe in every cell (see the sensitivity study)
+    downwash: float = 0.25
+    downwash_intensity: float = 0.2
     #: each Crazyflie's own disturbance (propwash, estimation and attitude
     #: errors): an independent OU force, sigma (N per axis) and correlation time (s)
     uav_disturbance: tuple[float, float, float] = (0.006, 0.006, 0.003)
@@ -135,6 +161,11 @@ class FlightConfig:
                              f"(use one of {', '.join(CONTROLLERS)})")
         if self.station not in ("groundstation", "direct"):
             raise ValueError(f"unknown station {self.station!r} (use 'groundstation' or 'direct')")
+        if self.tuning not in ("flown", "study"):
+            raise ValueError(f"unknown tuning {self.tuning!r} (use 'flown' or 'study')")
+        if self.k_p_source not in ("catenary", "measured"):
+            raise ValueError(f"unknown k_p_source {self.k_p_source!r} "
+                             "(use 'catenary' or 'measured')")
         if self.n_uavs != 3:
             raise ValueError("the fabric scene has 3 Crazyflies (n_uavs must be 3)")
         if self.physics_dt <= 0 or self.control_rate <= 0 or self.record_every < 1:
@@ -144,6 +175,8 @@ class FlightConfig:
             raise ValueError("the control period must be a whole number of physics steps")
         if self.window <= 0 or self.settle < 0 or self.tail < 0:
             raise ValueError("window must be > 0, settle and tail >= 0")
+        if self.wind_scale < 0 or self.downwash < 0 or self.downwash_intensity < 0:
+            raise ValueError("wind_scale, downwash and downwash_intensity must be >= 0")
         for name in ("k", "B", "eps", "sigma"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value >= 0.0):

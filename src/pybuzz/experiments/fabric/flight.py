@@ -39,8 +39,11 @@ import numpy as np
 from ...analysis.deviation import cooperation
 from ...physics.catenary import CatenaryError
 from ... import paths
-from .config import CONTROLLERS, FlightConfig, FlightResult, check_payload
-from .tuning import script_globals, tune_for_payload
+from ...physics.catenary import polygon_angles
+from ...physics.uav import CrazyflieParams
+from .config import CONTROLLERS, DESIGN_GAIN, FlightConfig, FlightResult, check_payload
+from .loop import FlownLoop, formation_modes, tune_flown
+from .tuning import measured_k_p, script_globals, tune_critical, tune_for_payload
 from .world import FabricWorld, pairwise_distances
 
 __all__ = ["run_flight", "DirectStation", "controller_globals", "script_path"]
@@ -61,17 +64,25 @@ def script_path(config: FlightConfig, scripts_dir: Union[str, Path, None] = None
 
 
 def controller_globals(config: FlightConfig) -> dict[str, float]:
-    """The globals given to every VM: the formation parameters tuned for the
-    payload (:func:`.tuning.tune_for_payload`, :func:`.tuning.script_globals`,
-    the formation's spacing as rest length), the goal far ahead along +x
-    (so the window is pure constant-velocity translation), the speed."""
-    try:
-        # without fabric the same (unused: w_form = 0) parameters are computed
-        tuning = tune_for_payload(config.fabric_mass, config.cable_length, config.radius, n=config.n_uavs)
-    except CatenaryError as exc:
-        raise ValueError(f"cannot tune the formation for this fabric: {exc}") from exc
-    g = script_globals(tuning, config.spacing, gain=config.gain, tau=config.tau,
-                       dt=1.0 / config.control_rate)
+    """The globals given to every VM: the formation parameters (``config.tuning``:
+    "flown", :func:`.loop.tune_flown` on the vehicles' velocity loop, or
+    "study", the closed forms of :func:`.tuning.tune_for_payload`; the
+    formation's spacing as rest length), the goal far ahead along +x (so the
+    window is pure constant-velocity translation), the speed."""
+    if config.tuning == "flown":
+        g = flown_globals(config)
+    else:
+        try:
+            # without fabric the same (unused: w_form = 0) parameters are computed
+            tuning = tune_for_payload(config.fabric_mass, config.cable_length, config.radius,
+                                      n=config.n_uavs)
+            if config.k_p_source == "measured":
+                tuning = tune_critical(measured_k_p(config), polygon_angles(config.n_uavs),
+                                       tuning.mass)
+        except CatenaryError as exc:
+            raise ValueError(f"cannot tune the formation for this fabric: {exc}") from exc
+        g = script_globals(tuning, config.spacing, gain=config.gain, tau=config.tau,
+                           dt=1.0 / config.control_rate)
     g.update({name: float(getattr(config, name)) for name in ("k", "B", "eps", "sigma")
               if getattr(config, name) is not None})
     travel = config.speed * (config.duration - config.translation_start)
@@ -79,6 +90,25 @@ def controller_globals(config: FlightConfig) -> dict[str, float]:
               "speed": config.speed, "slow_radius": 0.2, "w_goal": 1.0,
               "w_form": 0.0 if config.controller == "none" else 1.0, "max_speed": 1.0})
     return g
+
+
+def flown_loop(config: FlightConfig) -> FlownLoop:
+    """The formation loop of ``config``'s vehicles as flown (:class:`.loop.FlownLoop`)."""
+    return FlownLoop.from_params(CrazyflieParams(), config.physics_dt, 1.0 / config.control_rate,
+                                 config.tau, extra_mass=config.marker_mass)
+
+
+def flown_globals(config: FlightConfig) -> dict[str, float]:
+    """``k``, ``B`` (spring-damper) and ``eps`` (Lennard-Jones, no damper) of the
+    "flown" tuning in the scripts' units, scaled by ``gain / DESIGN_GAIN``;
+    ``l0 = sigma`` = the spacing; the estimator's ``tau`` and ``dt``."""
+    loop = flown_loop(config)
+    modes = tuple(sorted(set(formation_modes(config.n_uavs)) | {2.0}))
+    sd = tune_flown(loop, modes)
+    lj = tune_flown(loop, modes, damper=False)
+    f = config.gain / DESIGN_GAIN
+    return {"k": sd.K * f, "B": sd.D * f, "eps": lj.K * f, "l0": config.spacing,
+            "sigma": config.spacing, "tau": float(config.tau), "dt": 1.0 / config.control_rate}
 
 
 def _smooth(tau: float) -> tuple[float, float]:

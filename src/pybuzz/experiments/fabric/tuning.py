@@ -47,9 +47,10 @@ estimator per neighbour.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -57,7 +58,7 @@ from numpy.typing import ArrayLike
 from ...physics.catenary import G, CatenaryPayload, polygon_angles
 from ...physics.uav import CrazyflieBody
 
-__all__ = ["FormationTuning", "angle_sums", "damping_ratios", "tune_critical",
+__all__ = ["measured_k_p", "cloth_k_p", "FormationTuning", "angle_sums", "damping_ratios", "tune_critical",
            "tune_for_payload", "DistanceRateEstimator", "to_script_units", "script_globals"]
 
 
@@ -162,6 +163,30 @@ def script_globals(tuning: FormationTuning, spacing: float, gain: float = 1.0,
     out.update({"l0": spacing * length_unit, "sigma": spacing * length_unit,
                 "tau": float(tau), "dt": float(dt)})
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def cloth_k_p(fabric_mass: float, side: float, line_length: float, nodes: int, radius: float,
+              rel_step: float = 0.03) -> float:
+    """``k_p = dT_x/dx0`` (N/m) of the simulated cloth: the mean horizontal line
+    force on the 3 bodies of the sheet relaxed at rest with the bodies at
+    ``radius (1 -+ rel_step)`` from the centre, by central difference."""
+    from ...physics.scene import FabricScene
+
+    out = []
+    for r in (radius * (1.0 - rel_step), radius * (1.0 + rel_step)):
+        az = np.array([0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0])
+        p = np.stack([r * np.cos(az), r * np.sin(az), np.ones(3)], axis=1)
+        sc = FabricScene.triangle(p, side=side, mass=fabric_mass, line_length=line_length,
+                                  n=nodes)
+        out.append(float(np.linalg.norm(np.asarray(sc.line_forces)[:, :2], axis=1).mean()))
+    return (out[1] - out[0]) / (2.0 * rel_step * radius)
+
+
+def measured_k_p(config: Any) -> float:
+    """:func:`cloth_k_p` of a :class:`.config.FlightConfig`'s fabric and formation."""
+    return cloth_k_p(float(config.fabric_mass), float(config.fabric_side),
+                     float(config.line_length), int(config.fabric_nodes), float(config.radius))
 
 
 class DistanceRateEstimator:

@@ -10,10 +10,15 @@ Time advances only through :meth:`FabricWorld.step`, in fixed physics steps
 
 Disturbances, all drawn from generators seeded from the flight's seed:
 
-* the air around the sheet (Ornstein-Uhlenbeck turbulence + gusts: the
-  downwash and the arena's drafts), spatially uniform; it acts on the sheet
-  (aerodynamic drag of every triangle) and, if ``air_on_uavs``, through
-  their linear drag a little on the Crazyflies;
+* the arena's air (Ornstein-Uhlenbeck turbulence + gusts, scaled by
+  ``wind_scale``), spatially uniform; it acts on the sheet (aerodynamic drag
+  of every triangle) and, if ``air_on_uavs`` (the default), through their
+  linear drag on the Crazyflies too -- the same air on all three, so it
+  correlates them even without fabric;
+* the rotors' downwash on the sheet (:class:`pybuzz.physics.downwash.Downwash`,
+  scaled by ``downwash``; 0 turns it off): each Crazyflie's four slipstreams,
+  from its current thrust, with an independent turbulent intensity per
+  vehicle;
 * each Crazyflie's own disturbance (propwash, estimation and attitude
   errors), an independent OU force per vehicle;
 * the manual placement on the platforms (a few millimetres).
@@ -31,6 +36,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from ...physics.downwash import Downwash
 from ...physics.scene import FabricScene
 from ...physics.uav import CrazyflieBody
 from ...physics.wind import CombinedWind, GustTrain, OUTurbulence
@@ -65,19 +71,21 @@ class FabricWorld:
     def __init__(self, config: FlightConfig, seed: int) -> None:
         self.config = config
         ss = np.random.SeedSequence(int(seed))
-        s_place, s_turb, s_gust, s_uav = ss.spawn(4)
+        s_place, s_turb, s_gust, s_uav, s_wash = ss.spawn(5)
         rng_place = np.random.default_rng(s_place)
         self.start = start_positions(config, rng_place)
         self.wind = CombinedWind(
-            OUTurbulence(sigma=config.turbulence, correlation_time=config.turbulence_time,
+            OUTurbulence(sigma=tuple(config.wind_scale * np.asarray(config.turbulence)),
+                         correlation_time=config.turbulence_time,
                          seed=int(s_turb.generate_state(1)[0])),
-            GustTrain(rate=config.gust_rate, peak=config.gust_peak,
+            GustTrain(rate=config.gust_rate, peak=config.wind_scale * config.gust_peak,
                       seed=int(s_gust.generate_state(1)[0])))
         self.disturbances = [
             OUTurbulence(sigma=config.uav_disturbance, correlation_time=config.uav_disturbance_time,
                          seed=int(s.generate_state(1)[0]))
             for s in s_uav.spawn(config.n_uavs)]
         self.scene: Optional[FabricScene] = None
+        self.downwash: Optional[Downwash] = None
         if config.fabric:
             # the sheet hanging at rest below the nominal platforms (cached:
             # relaxing it is the slowest part of a flight), then each
@@ -90,6 +98,11 @@ class FabricWorld:
             for b, p in zip(self.bodies, self.start):
                 b.position = p.copy()
             hold = [np.asarray(f, dtype=float) for f in self.scene.line_forces]
+            if config.downwash > 0.0:
+                self.downwash = Downwash(self.bodies, scale=config.downwash,
+                                         intensity=config.downwash_intensity,
+                                         seed=int(s_wash.generate_state(1)[0]))
+                self.scene.cloth.local_air = self.downwash.velocity_at
         else:
             self.bodies = [CrazyflieBody(position=p) for p in self.start]
             hold = [np.zeros(3) for _ in self.bodies]
@@ -138,6 +151,8 @@ class FabricWorld:
         """Advance one physics step (``config.physics_dt`` by default)."""
         h = self.config.physics_dt if dt is None else float(dt)
         forces = self._forces(h)
+        if self.downwash is not None:
+            self.downwash.advance(h)
         if self.scene is not None:
             self.scene.step(h, external_forces=forces)
         else:
