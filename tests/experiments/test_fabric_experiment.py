@@ -192,6 +192,11 @@ def test_outputs_written_and_loadable(tmp_path: Path, short_protocol: ProtocolRe
                       + [f"plots/{s}_{k}.png" for s in stems
                          for k in ("trajectory", "deviation_x", "deviation_y")])
     assert names == expected
+    notes = (tmp_path / "comparison.md").read_text(encoding="utf-8")
+    assert "## What this emulation shows, and what it cannot" in notes
+    for phrase in ("Nothing is fitted to Table I", "velocity setpoint", "One baseline flight",
+                   "--design factorial", "--design sensitivity"):
+        assert phrase in notes, phrase
     md = (tmp_path / "table.md").read_text()
     assert md.splitlines()[0] == "| Condition | ρ̄x | ρ̄y | (ρ̄x + ρ̄y)/2 |"
     assert [line.split("|")[1].strip() for line in md.splitlines()[2:5]] == [

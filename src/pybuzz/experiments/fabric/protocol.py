@@ -40,7 +40,8 @@ from ...analysis.tables import STUDY_MEANS, csv_table, group_stats, markdown_tab
 from .config import CONDITIONS, FlightConfig, FlightResult, check_payload, flight_seed
 from .flight import run_flight, script_path
 
-__all__ = ["ProtocolResult", "protocol_flights", "run_protocol", "write_outputs", "slug"]
+__all__ = ["ProtocolResult", "protocol_flights", "run_protocol", "write_outputs", "slug",
+           "study_comparison", "comparison_notes"]
 
 logger = logging.getLogger(__name__)
 
@@ -174,6 +175,57 @@ def study_comparison(result: ProtocolResult, digits: int = 2) -> str:
     return "\n".join(lines) + "\n"
 
 
+def comparison_notes(result: ProtocolResult) -> str:
+    """Markdown: what this emulated run shows and what it cannot (written
+    below the table in ``comparison.md``)."""
+    from .flight import controller_globals, flown_loop
+
+    fl = next(iter(f for f in result.flights.values() if f))
+    cfg = fl[0].config
+    g = controller_globals(cfg.with_(controller="spring_damper"))
+    loop = flown_loop(cfg)
+    modes = (1.5, 2.0, 3.0)
+    lim_sd = min(loop.stability_limit(g["k"], g["B"], lam) for lam in modes)
+    lim_lj = min(loop.stability_limit(g["eps"], 0.0, lam) for lam in modes)
+    base = result.flights.get("No Fabric", [])
+    base_txt = (f"ρ̄ = {base[0].cooperation.mean:+.2f} for this run's seed" if base else "")
+    return "\n".join([
+        "## What this emulation shows, and what it cannot", "",
+        "* **Nothing is fitted to Table I.** The level of ρ̄ follows from disturbance "
+        "levels the study does not give and this emulation chooses: the arena's air "
+        f"(turbulence σ = {cfg.turbulence[0] * cfg.wind_scale:g} m/s, gusts up to "
+        f"{cfg.gust_peak * cfg.wind_scale:g} m/s, acting on the sheet"
+        + (" and on the Crazyflies" if cfg.air_on_uavs else "") + "), each Crazyflie's own "
+        f"disturbance force (σ = {cfg.uav_disturbance[0] * 1000:g} mN), the rotors' downwash "
+        f"on the sheet ({cfg.downwash:g} × momentum theory), the fabric's mass "
+        f"({cfg.fabric_mass * 1000:g} g). `pybuzz experiment fabric --design sensitivity` "
+        "shows how ρ̄ moves with each of them.",
+        "* **The formation output is read as a velocity setpoint.** The study gives a force "
+        "law; here the force, times a gain of "
+        f"{cfg.gain:g} (m/s)/N, is the velocity setpoint that the on-board controller "
+        "tracks. With the study's closed forms (k, B critical for a force on the 27 g "
+        "Crazyflie; `tuning = \"study\"`) that loop is not critically damped: its linear "
+        "model (`loop.FlownLoop`) puts the triangle's breathing mode just past the "
+        "stability limit at the default gain and a pair's at 1.4× (flown pairs agree), "
+        "so the study's flights there ride on a slow oscillation. This run uses "
+        f"`tuning = \"{cfg.tuning}\"`"
+        + (f": k = {g['k']:.3f} 1/s, B = {g['B']:.3f}, ε = {g['eps']:.3f} 1/s (script "
+           "units), the fastest no-overshoot response of the loop as flown; its linear "
+           f"model goes unstable at {lim_sd:.1f}× the gain (spring-damper) and "
+           f"{lim_lj:.1f}× (Lennard-Jones)." if cfg.tuning == "flown" else "."),
+        "* **One baseline flight, and a confounded contrast.** As in the study, the "
+        "No Fabric row is a single flight (" + base_txt + "); a single flight's ρ̄ "
+        "varies by several tenths from seed to seed. And it differs from the other rows in "
+        "two ways at once (no fabric *and* no formation controller), so the table cannot say "
+        "whether the fabric couples the robots. `pybuzz experiment fabric --design "
+        "factorial` flies fabric {with, without} × controller {none, SD, LJ} on common "
+        "seeds and answers that with paired differences.",
+        "* **An emulation.** Point-mass Crazyflies with the firmware's cascaded controller "
+        "structure, a mass-spring cloth, an idealised motion capture and radio; no "
+        "battery sag, rotor dynamics or estimator errors beyond the disturbance force.",
+        ""])
+
+
 def write_outputs(result: ProtocolResult, out: PathLike, plots: bool = True) -> Dict[str, Path]:
     """Write the tables, summary, raw trajectories and plots into ``out``."""
     d = Path(out)
@@ -185,7 +237,8 @@ def write_outputs(result: ProtocolResult, out: PathLike, plots: bool = True) -> 
     paths["table.csv"] = d / "table.csv"
     paths["table.csv"].write_text(csv_table(table), encoding="utf-8")
     paths["comparison.md"] = d / "comparison.md"
-    paths["comparison.md"].write_text(study_comparison(result), encoding="utf-8")
+    paths["comparison.md"].write_text(study_comparison(result) + "\n" + comparison_notes(result),
+                                      encoding="utf-8")
     flights = []
     for name, fl in result.flights.items():
         for i, fr in enumerate(fl, start=1):
