@@ -65,3 +65,29 @@ def test_small_run_report_and_plots(tmp_path: Path) -> None:
     for p in paths.values():
         if p.suffix == ".png":
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_sensitivity(tmp_path: Path) -> None:
+    import argparse
+    import io
+
+    from pybuzz.experiments.cli import add_parser, run
+
+    plan = tmp_path / "plan.toml"
+    plan.write_text('seeds = 3\ncontrollers = ["lennard_jones"]\n[base]\n'
+                    + "".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in SHORT.items())
+                    + "[factors]\nwind_scale = [0.0]\n", encoding="utf-8")
+    p = argparse.ArgumentParser()
+    add_parser(p.add_subparsers(dest="command"))
+    out, err = io.StringIO(), io.StringIO()
+    args = p.parse_args(["experiment", "fabric", "--design", "sensitivity", "--plan", str(plan),
+                         "--flights", "1", "--no-plots", "--no-progress", "--out",
+                         str(tmp_path / "s")])
+    assert run(args, stdout=out, stderr=err) == 0, err.getvalue()
+    text = out.getvalue()
+    assert "1 seeds per level" in text and "## wind_scale" in text and "| 0 | LJ |" in text
+    assert text.endswith(f"2 files in {tmp_path / 's'}\n")
+    bad = p.parse_args(["experiment", "fabric", "--design", "sensitivity", "--plan",
+                        str(tmp_path / "missing.toml")])
+    assert run(bad, stdout=io.StringIO(), stderr=err) == 2
+    assert "missing.toml" in err.getvalue()
