@@ -289,10 +289,13 @@ def sensitivity_plot(res: SensitivityResult, factor: Any, path: PathLike) -> Non
                 unsafe_x.add(float(x))
         off = (j - 0.5 * (len(p.controllers) - 1)) * (0.0 if numeric else 0.08)
         lab = LABELS.get(c, c)
-        ax.errorbar(xs + off, m, yerr=[lo, hi], fmt="o-", capsize=3, color=colors.get(c),
-                    label=lab)
-        bx.plot(xs + off, smean, "o-", color=colors.get(c), label=f"{lab}: mean over flights")
-        bx.plot(xs + off, smin, "v--", color=colors.get(c), label=f"{lab}: closest flight")
+        # categorical levels: markers only (a line between categories means nothing)
+        ax.errorbar(xs + off, m, yerr=[lo, hi], fmt="o-" if numeric else "o", capsize=3,
+                    color=colors.get(c), label=lab)
+        bx.plot(xs + off, smean, "o-" if numeric else "o", color=colors.get(c),
+                label=f"{lab}: mean over flights")
+        bx.plot(xs + off, smin, "v--" if numeric else "v", color=colors.get(c),
+                label=f"{lab}: closest flight")
     bx.axhline(SAFE_SEPARATION * 100, color="tab:red", linewidth=1.0,
                label="10 cm safety distance")
     for axis in (ax, bx):
@@ -305,6 +308,11 @@ def sensitivity_plot(res: SensitivityResult, factor: Any, path: PathLike) -> Non
                 axis.axvspan(left, right, color="tab:red", alpha=0.12, linewidth=0)
             else:
                 axis.axvspan(x - w, x + w, color="tab:red", alpha=0.12, linewidth=0)
+    default = getattr(FlightConfig(**{**dict(p.base), **dict(factor.with_)}), factor.name)
+    if numeric:
+        for axis in (ax, bx):
+            axis.axvline(float(default), color="0.5", linestyle="--", linewidth=0.8,
+                         label="default" if axis is ax else None)
     if factor.name == "gain":
         base = FlightConfig(**{**dict(p.base), **dict(factor.with_)})
         loop, g = flown_loop(base), controller_globals(base)
@@ -312,8 +320,11 @@ def sensitivity_plot(res: SensitivityResult, factor: Any, path: PathLike) -> Non
         for axis in (ax, bx):
             axis.axvline(f_sd * base.gain, color="tab:purple", linestyle=":",
                          label="SD stability limit (linear model)" if axis is bx else None)
-        ax.set_xscale("log")
-        bx.set_xscale("log")
+        for axis in (ax, bx):
+            axis.set_xscale("log")
+            axis.set_xticks(xs)
+            axis.set_xticklabels([f"{v:g}" for v in factor.values])
+            axis.minorticks_off()
     unit = {"gain": " ((m/s)/N)", "wind_scale": " (× default air)", "fabric_mass": " (kg)",
             "downwash": " (× momentum theory)"}.get(factor.name, "")
     for axis in (ax, bx):
