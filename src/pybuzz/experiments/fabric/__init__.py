@@ -1,12 +1,17 @@
 """Decentralised collaborative transport of a fabric by micro-UAVs, in emulation.
 
-* :mod:`.tuning` -- ``k`` and ``B`` of the formation controllers from the payload;
+* :mod:`.tuning` -- the study's closed forms for ``k`` and ``B`` from the payload;
+* :mod:`.loop` -- the formation loop as flown (velocity setpoints through the
+  on-board controller) and the tuning critically damped for it (the default);
 * :mod:`.config` -- :class:`FlightConfig` (frozen) and :class:`FlightResult`,
   the weight-limit check;
 * :mod:`.world` -- the physics world of a flight (bodies + fabric + air);
 * :mod:`.flight` -- ``run_flight(config, seed)`` through the ground station;
 * :mod:`.protocol` -- the study's 11 flights, table, plots and logs
-  (``pybuzz experiment fabric``).
+  (``pybuzz experiment fabric``);
+* :mod:`.factorial` -- the controlled fabric x controller design
+  (``--design factorial``);
+* :mod:`.sensitivity` -- one factor at a time (``--design sensitivity``).
 """
 from .config import (CONDITIONS, FlightConfig, FlightResult, PayloadTooHeavy, check_payload,
                      flight_seed)
