@@ -88,3 +88,19 @@ def test_study_tuning_is_not_damped_as_flown(loop: FlownLoop) -> None:
     t, e = fly_pair(1.5 * s["k"], 1.5 * s["B"], offset=0.05, spacing=CFG.spacing,
                     duration=6.0)
     assert np.max(np.abs(e[t > 3.0])) > 0.5 * 0.05
+
+
+def test_triangle_with_fabric_flies_at_three_times_the_gain() -> None:
+    """The whole flight (3 Crazyflies, fabric, air) at 3x the default gain keeps
+    its formation: no loss of separation, no thrust limit, spacing within 15 %."""
+    from pybuzz.experiments.fabric.flight import run_flight
+
+    short = dict(takeoff_duration=2.0, hover_duration=0.3, settle=1.5, tail=0.0,
+                 station="direct")
+    for controller in ("spring_damper", "lennard_jones"):
+        cfg = FlightConfig(controller=controller, gain=3.0 * CFG.gain, **short)
+        r = run_flight(cfg, 21)
+        assert r.min_separation > 0.25, (controller, r.min_separation)
+        assert not r.thrust_limited and r.scripts_errors == ()
+        lo, hi = r.spacing_range
+        assert 0.85 * cfg.spacing < lo <= hi < 1.15 * cfg.spacing, (controller, lo, hi)
