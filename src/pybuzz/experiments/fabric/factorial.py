@@ -279,7 +279,9 @@ def factorial_plot(result: FactorialResult, path: PathLike) -> None:
         bx.errorbar([iv.mean], [y], xerr=err, fmt="o", color="tab:red" if iv.excludes_zero
                     else "0.3", capsize=4)
     bx.axvline(0.0, color="0.5", linewidth=0.8)
-    bx.set_xlim(max(bx.get_xlim()[0], -2.0), min(bx.get_xlim()[1], 2.0))
+    lo, hi = max(bx.get_xlim()[0], -2.0), min(bx.get_xlim()[1], 2.0)
+    pad = 0.05 * (hi - lo)
+    bx.set_xlim(min(lo, -pad), max(hi, pad))        # keep 0 in view
     bx.set_yticks(ys)
     bx.set_yticklabels([c.replace(" (the study's design)", "\n(the study's design)")
                         for _, c, _ in keep], fontsize=8)
