@@ -271,12 +271,25 @@ class _DaskBackend(_Backend):
                 logger.debug("closing %r failed", obj, exc_info=True)
 
 
+#: the BLAS/OpenMP thread-count variables that dask's nanny sets to 1 in its workers
+BLAS_THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
 def worker_env() -> Dict[str, str]:
-    """PYTHONPATH for spawned workers: where this pybuzz is imported from first."""
+    """Environment for spawned workers: PYTHONPATH (where this pybuzz is imported
+    from first), and the BLAS thread counts of this process.  Dask's nanny
+    pins them to 1 by default; LAPACK's results depend on the thread count in
+    the last bits, which chaotic flights (e.g. at the thrust limit) amplify,
+    so a local cluster keeps this process's counts (unset: one per core, the
+    libraries' default) to give the same results as in-process runs."""
     here = str(Path(__file__).resolve().parents[2])
     old = os.environ.get("PYTHONPATH", "")
     parts = [here] + [p for p in old.split(os.pathsep) if p and p != here]
-    return {"PYTHONPATH": os.pathsep.join(parts)}
+    env = {"PYTHONPATH": os.pathsep.join(parts)}
+    default = str(os.cpu_count() or 1)
+    for name in BLAS_THREAD_VARIABLES:
+        env[name] = os.environ.get(name, default)
+    return env
 
 
 def _local_cluster(workers: int) -> Tuple[Any, Any]:
