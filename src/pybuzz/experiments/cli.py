@@ -59,7 +59,9 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
     f.add_argument("--plan", default=None, metavar="TOML",
                    help="sensitivity plan (e.g. examples/fabric_sensitivity.toml; default: "
                         "the same plan built in)")
-    f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
+    f.add_argument("--seed", type=int, default=0,
+                   help="protocol seed (default 0; with --design sensitivity it applies "
+                        "together with --flights, else the plan's seeds are flown)")
     f.add_argument("--out", default="fabric-results", metavar="DIR",
                    help="output directory (default fabric-results)")
     f.add_argument("--jobs", type=int, default=1, help="flights run in parallel processes")
@@ -162,11 +164,20 @@ def _run_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         if args.flights is not None:
             from .fabric.config import flight_seed
 
-            plan = dataclasses.replace(plan, seeds=tuple(flight_seed(plan.seed, i)
-                                                         for i in range(args.flights)))
+            plan = dataclasses.replace(plan, seeds=tuple(flight_seed(args.seed, i)
+                                                         for i in range(args.flights)),
+                                       seed=args.seed)
         base = dict(plan.base)
         base.setdefault("station", args.station)      # the plan's own station wins
+        if args.fabric_mass is not None:
+            base["fabric_mass"] = float(args.fabric_mass)
+        if args.measured_payload:
+            from .fabric.config import PAYLOAD_MEASURED
+            base["payload_capacity"] = PAYLOAD_MEASURED
         plan = dataclasses.replace(plan, base=tuple(sorted(base.items())))
+        from .fabric.config import check_payload
+        for _, _, _, cfg, _ in plan.flights():      # refuse before anything flies
+            check_payload(cfg)
     except (OSError, ValueError) as exc:
         err.write(f"pybuzz experiment fabric: {exc}\n")
         return 2
