@@ -2,7 +2,8 @@
 
 ::
 
-    pybuzz experiment fabric [--flights 5] [--seed S] [--out DIR] [--jobs N]
+    pybuzz experiment fabric [--design study|factorial] [--flights 5] [--seed S]
+                             [--out DIR] [--jobs N]
                              [--fabric-mass KG] [--measured-payload]
                              [--station groundstation|direct] [--scripts DIR]
                              [--no-plots] [--no-progress]
@@ -12,7 +13,11 @@ fabrics using micro-UAVs" (1 flight without fabric nor formation control,
 ``--flights`` spring-damper, ``--flights`` Lennard-Jones; 3 emulated
 Crazyflies each) and writes the correlation table, per-controller mu and
 sigma, plots and raw trajectories into ``--out`` (default
-``fabric-results``); the table is also printed.  A fabric heavier than the
+``fabric-results``); the table is also printed.  ``--design factorial``
+flies instead the controlled 2 x 3 design (fabric with/without x controller
+none/spring-damper/Lennard-Jones, ``--flights`` per cell on common seeds,
+:mod:`pybuzz.experiments.fabric.factorial`) and writes ``factorial.csv``,
+``factorial.md`` (printed too) and ``plots/factorial.png``.  A fabric heavier than the
 fleet can lift is refused (exit status 2) before anything flies.
 
 The module exposes :func:`add_parser` (registers ``experiment`` on an
@@ -44,9 +49,21 @@ def add_parser(subparsers: "argparse._SubParsersAction[argparse.ArgumentParser]"
                     "control, N spring-damper and N Lennard-Jones flights of 3 emulated "
                     "Crazyflies; writes the correlation table, mu/sigma, plots and "
                     "trajectories.")
-    f.add_argument("--flights", type=positive_int, default=5,
-                   help="flights per formation controller (default 5)")
-    f.add_argument("--seed", type=int, default=0, help="protocol seed (default 0)")
+    f.add_argument("--design", choices=("study", "factorial", "sensitivity"), default="study",
+                   help="study: the study's 1 + N + N protocol (default); factorial: fabric "
+                        "{with, without} x controller {none, spring_damper, lennard_jones}, "
+                        "N flights per cell on common seeds; sensitivity: one factor at a "
+                        "time (--plan)")
+    f.add_argument("--flights", type=positive_int, default=None,
+                   help="flights per formation controller, or per cell of the factorial "
+                        "design (default 5), or per level of the sensitivity plan (default: "
+                        "the plan's seeds)")
+    f.add_argument("--plan", default=None, metavar="TOML",
+                   help="sensitivity plan (e.g. examples/fabric_sensitivity.toml; default: "
+                        "the same plan built in)")
+    f.add_argument("--seed", type=int, default=0,
+                   help="protocol seed (default 0; with --design sensitivity it applies "
+                        "together with --flights, else the plan's seeds are flown)")
     f.add_argument("--out", default="fabric-results", metavar="DIR",
                    help="output directory (default fabric-results)")
     f.add_argument("--jobs", type=positive_int, default=1,
@@ -82,6 +99,10 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     from .fabric.protocol import run_protocol, study_comparison, write_outputs
     from ..analysis.tables import markdown_table
 
+    if args.design == "sensitivity":
+        return _run_sensitivity(args, out, err)
+    if args.flights is None:
+        args.flights = 5
     if args.flights < 1 or args.jobs < 1:
         err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
         return 2
@@ -112,6 +133,17 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
         err.write("pybuzz experiment fabric: matplotlib is not installed: no plots "
                   "(pip install 'pybuzz[plot]')\n")
         plots = False
+    if args.design == "factorial":
+        from .fabric.factorial import factorial_markdown, run_factorial, write_factorial
+
+        fres = run_factorial(args.flights, args.seed, base, jobs=args.jobs,
+                             progress=not args.no_progress, scripts_dir=args.scripts)
+        fpaths = write_factorial(fres, args.out, plots=plots)
+        out.write(factorial_markdown(fres))
+        n = sum(len(fl) for fl in fres.cells.values())
+        out.write(f"\n{n} flights in {fres.wall_time:.1f} s; {len(fpaths)} files in "
+                  f"{args.out}\n")
+        return 0
     result = run_protocol(args.flights, args.seed, base, jobs=args.jobs,
                           progress=not args.no_progress, scripts_dir=args.scripts)
     paths = write_outputs(result, args.out, plots=plots)
@@ -127,4 +159,48 @@ def run(args: argparse.Namespace, *, stdout: Optional[TextIO] = None,
     out.write(f"\n{sum(len(fl) for fl in result.flights.values())} flights in "
               f"{result.wall_time:.1f} s; closest approach {worst * 100:.1f} cm; "
               f"{limited} flight(s) at the thrust limit; {len(paths)} files in {args.out}\n")
+    return 0
+
+
+def _run_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    """``--design sensitivity``: fly the plan, write and print the report."""
+    import dataclasses
+
+    from .fabric.sensitivity import load_plan, run_sensitivity, write_sensitivity
+
+    if (args.flights is not None and args.flights < 1) or args.jobs < 1:
+        err.write("pybuzz experiment fabric: --flights and --jobs must be >= 1\n")
+        return 2
+    try:
+        plan = load_plan(args.plan)
+        if args.flights is not None:
+            from .fabric.config import flight_seed
+
+            plan = dataclasses.replace(plan, seeds=tuple(flight_seed(args.seed, i)
+                                                         for i in range(args.flights)),
+                                       seed=args.seed)
+        base = dict(plan.base)
+        base.setdefault("station", args.station)      # the plan's own station wins
+        if args.fabric_mass is not None:
+            base["fabric_mass"] = float(args.fabric_mass)
+        if args.measured_payload:
+            from .fabric.config import PAYLOAD_MEASURED
+            base["payload_capacity"] = PAYLOAD_MEASURED
+        plan = dataclasses.replace(plan, base=tuple(sorted(base.items())))
+        from .fabric.config import check_payload
+        for _, _, _, cfg, _ in plan.flights():      # refuse before anything flies
+            check_payload(cfg)
+    except (OSError, ValueError) as exc:
+        err.write(f"pybuzz experiment fabric: {exc}\n")
+        return 2
+    plots = not args.no_plots
+    if plots and importlib.util.find_spec("matplotlib") is None:
+        err.write("pybuzz experiment fabric: matplotlib is not installed: no plots\n")
+        plots = False
+    res = run_sensitivity(plan, jobs=args.jobs, progress=not args.no_progress)
+    paths = write_sensitivity(res, args.out, plots=plots)
+    from .fabric.sensitivity import sensitivity_markdown
+
+    out.write(sensitivity_markdown(res))
+    out.write(f"{len(paths)} files in {args.out}\n")
     return 0
