@@ -20,6 +20,8 @@ from pybuzz.experiments.fabric.factorial import (FACTORIAL_CONTROLLERS, Factoria
 
 SHORT = dict(takeoff_duration=2.0, hover_duration=0.3, settle=1.5, tail=0.0, station="direct")
 
+pytestmark = [pytest.mark.slow]
+
 
 def _parse(*argv: str) -> argparse.Namespace:
     p = argparse.ArgumentParser()

@@ -90,6 +90,7 @@ def test_study_tuning_is_not_damped_as_flown(loop: FlownLoop) -> None:
     assert np.max(np.abs(e[t > 3.0])) > 0.5 * 0.05
 
 
+@pytest.mark.slow
 def test_triangle_with_fabric_flies_at_three_times_the_gain() -> None:
     """The whole flight (3 Crazyflies, fabric, air) at 3x the default gain keeps
     its formation: no loss of separation, no thrust limit, spacing within 15 %."""

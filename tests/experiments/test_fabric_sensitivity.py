@@ -15,6 +15,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SHORT = {"takeoff_duration": 2.0, "hover_duration": 0.3, "settle": 1.5, "tail": 0.0,
          "station": "direct"}
 
+pytestmark = [pytest.mark.slow]
+
 
 def test_shipped_plan_is_the_default() -> None:
     if sys.version_info >= (3, 11):
