@@ -83,8 +83,12 @@ def test_readme_commands(tmp_path: Path) -> None:
         commands = [c for c in commands if c]
         try:
             for cmd in commands:
-                if any(part.strip().startswith(SETUP) for part in cmd.split("&&")):
+                # set-up steps are skipped; what follows them in a line is run
+                parts = [part.strip() for part in cmd.split("&&")]
+                parts = [part for part in parts if not part.startswith(SETUP)]
+                if not parts:
                     continue
+                cmd = " && ".join(parts)
                 for prefix, extra in SMALLER.items():
                     if cmd.startswith(prefix):
                         cmd += extra
