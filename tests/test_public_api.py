@@ -42,3 +42,20 @@ def test_the_stubs_cover_the_extension() -> None:
                for n in c.body if isinstance(n, (ast.FunctionDef, ast.AnnAssign))}
     for m in members:
         assert hasattr(_bvm.BuzzVM, m), m
+
+
+def test_one_magic_and_version_for_the_vm_the_compiler_and_the_tools() -> None:
+    import importlib.util
+
+    from pybuzz.compiler import bytecode
+
+    assert _bvm.BYTECODE_MAGIC == bytecode.MAGIC == b"\x89BZC"
+    assert _bvm.BYTECODE_VERSION == (bytecode.VERSION_MAJOR, bytecode.VERSION_MINOR)
+    tool = Path(__file__).resolve().parents[1] / "csrc" / "tools" / "mkbo.py"
+    if tool.exists():                       # a source checkout: the assembler reads bvm.h
+        spec = importlib.util.spec_from_file_location("mkbo", tool)
+        assert spec is not None and spec.loader is not None
+        mkbo = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mkbo)
+        assert (mkbo.MAGIC, mkbo.VERSION_MAJOR, mkbo.VERSION_MINOR) == \
+            (_bvm.BYTECODE_MAGIC, *_bvm.BYTECODE_VERSION)

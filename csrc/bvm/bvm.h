@@ -34,6 +34,11 @@ extern "C" {
 #define BVM_VERSION "0.1.0"
 #define BVM_BYTECODE_MAJOR 1
 #define BVM_BYTECODE_MINOR 0
+/* The first 4 bytes of a bytecode module (docs/bytecode.md); the compiler
+ * (pybuzz.compiler.bytecode.MAGIC) and the tools write the same, which a
+ * test checks against this value (pybuzz._bvm.BYTECODE_MAGIC). */
+#define BVM_MAGIC "\x89" "BZC"
+#define BVM_MAGIC_LEN 4
 
 typedef struct bvm_vm bvm_vm;
 typedef struct bvm_module bvm_module;

@@ -413,7 +413,7 @@ bvm_module *bvm_module_new(const uint8_t *buf, size_t len, char *err, size_t err
     return NULL;
   }
   h = buf;
-  if (h[0] != 0x89 || h[1] != 'B' || h[2] != 'Z' || h[3] != 'C') {
+  if (memcmp(h, BVM_MAGIC, BVM_MAGIC_LEN) != 0) {
     fail(r, "not a Buzz bytecode module (bad magic)");
     return NULL;
   }

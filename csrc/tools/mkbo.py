@@ -28,6 +28,22 @@ from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
 _OPH = _HERE.parent / "bvm" / "bvm_opcodes.h"
+_BVMH = _HERE.parent / "bvm" / "bvm.h"
+
+
+def _header_constants() -> tuple[bytes, int, int]:
+    """The module magic and bytecode version, as bvm.h defines them."""
+    text = _BVMH.read_text()
+    lit = re.search(r'#define BVM_MAGIC ((?:"[^"]*"\s*)+)', text)
+    major = re.search(r"#define BVM_BYTECODE_MAJOR (\d+)", text)
+    minor = re.search(r"#define BVM_BYTECODE_MINOR (\d+)", text)
+    assert lit and major and minor, "bvm.h: magic or version not found"
+    magic = b"".join(p.encode("latin-1").decode("unicode_escape").encode("latin-1")
+                     for p in re.findall(r'"([^"]*)"', lit.group(1)))
+    return magic, int(major.group(1)), int(minor.group(1))
+
+
+MAGIC, VERSION_MAJOR, VERSION_MINOR = _header_constants()
 
 
 def load_opcodes() -> list[tuple[str, str, int, int]]:
@@ -135,7 +151,7 @@ class Assembler:
                 debug.append((len(words) - 1, 0, lineno, 0))
         out = bytearray()
         hoists = [(self.s(f.name), i) for i, f in enumerate(self.funcs) if f.hoist]
-        out += b"\x89BZC" + struct.pack("<HH", 1, 0)
+        out += MAGIC + struct.pack("<HH", VERSION_MAJOR, VERSION_MINOR)
         out += struct.pack("<8I", len(self.strings), len(self.consts), len(self.funcs),
                            len(hoists), len(words), 1, len(debug), 0)
         for s in self.strings:

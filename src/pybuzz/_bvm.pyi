@@ -8,6 +8,7 @@ from typing import Any, Union
 
 VM_VERSION: str
 BYTECODE_VERSION: tuple[int, int]
+BYTECODE_MAGIC: bytes
 ERROR_CODE_NAMES: tuple[str, ...]
 
 #: Anything BuzzVM.load() accepts.

@@ -79,6 +79,8 @@ _log = logging.getLogger("pybuzz.vm")
 #: Version of the C VM and of the bytecode format it reads.
 VM_VERSION = BVM_VERSION.decode("ascii")
 BYTECODE_VERSION = (BVM_BYTECODE_MAJOR, BVM_BYTECODE_MINOR)
+#: the first bytes of a bytecode module, as the VM checks them
+BYTECODE_MAGIC = (<const char *>BVM_MAGIC)[:BVM_MAGIC_LEN]
 
 #: VM error code names, indexed by the C ``bvm_error`` value.
 ERROR_CODE_NAMES = ("NONE", "INSTR", "STACK", "LNUM", "PC", "FLIST", "TYPE", "STRING",

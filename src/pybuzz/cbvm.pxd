@@ -6,6 +6,8 @@ cdef extern from "bvm.h":
     const char *BVM_VERSION
     int BVM_BYTECODE_MAJOR
     int BVM_BYTECODE_MINOR
+    const char *BVM_MAGIC
+    int BVM_MAGIC_LEN
 
     ctypedef struct bvm_vm:
         pass
