@@ -2,8 +2,10 @@
 strings, runtime names, field names natives create at run time) through the iteration
 order of a table whose keys are the runtime names rebuilt with string.concat.
 Run from this directory: python3 gen_ids.py"""
-import sys, struct
-sys.path.insert(0,'/work/main/src')
+import struct
+import sys
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[3] / 'src'))  # the checkout's sources
 from pybuzz.compiler import compile_source
 step2 = """get filter kin nonkin foreach map reduce count broadcast listen ignore neighbors
 id type int float clone size foreach map reduce filter isnil isint isfloat isstring istable isclosure isuserdata
