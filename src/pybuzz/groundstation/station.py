@@ -344,9 +344,6 @@ class GroundStation:
         self.land_timeout = float(land_timeout)
         self.connect_timeout = float(connect_timeout)
         self.on_connect_error = on_connect_error
-        self.mocap = mocap
-        self.mocap_gate = float(mocap_gate)
-        self.mocap_max_missing = int(mocap_max_missing)
         #: where each vehicle is (motion capture or telemetry)
         self.localisation = Localisation(mocap, gate=mocap_gate, max_missing=mocap_max_missing,
                                          noise=mocap_noise)
@@ -430,14 +427,14 @@ class GroundStation:
             if st is None:
                 st = emulator.position
         if light is None:
-            light = emulator is not None or self.mocap is not None
+            light = emulator is not None or self.localisation.mocap is not None
         source = "mocap" if light else "link"
         if source == "mocap" and st is None:
             raise ValueError(f"{uri}: a mocap-localised Crazyflie needs its start position")
         link_kwargs.setdefault("auto_stream", False)
         link = CrazyflieLink(uri, light=light, **link_kwargs)
         v = Vehicle(rid, uri, "crazyflie", link, st, source, emulator, owns)
-        if emulator is not None and self.mocap is None:
+        if emulator is not None and self.localisation.mocap is None:
             em = emulator
             v.mocap_index = self.localisation.add_emulator(lambda: em.position)
         return self._add(v)
@@ -455,7 +452,7 @@ class GroundStation:
         link = MavlinkLink(uri[len("mavlink+"):] if uri.startswith("mavlink+") else uri,
                            **link_kwargs)
         st = None if start is None else np.asarray(start, dtype=float).reshape(3)
-        if use_mocap and (self.mocap is None or st is None):
+        if use_mocap and (self.localisation.mocap is None or st is None):
             raise ValueError(f"{uri}: use_mocap needs a mocap source and a start position")
         return self._add(Vehicle(rid, uri, "mavlink", link, st,
                                  "mocap" if use_mocap else "link"))
@@ -631,7 +628,8 @@ class GroundStation:
             self._identity_lost(v)
 
     def _identity_lost(self, v: Vehicle) -> None:
-        err = IdentityLost(self.localisation.tracked.index(v), v.name, self.mocap_max_missing + 1)
+        loc = self.localisation
+        err = IdentityLost(loc.tracked.index(v), v.name, loc.max_missing + 1)
         policy = self.on_identity_lost
         if policy == "raise":
             self._pending_error = err
@@ -643,16 +641,13 @@ class GroundStation:
             v.reason = "mocap identity lost"
 
     # ------------------------------------------------------------------ checks
-    def _link_alive(self, v: Vehicle) -> bool:
-        return v.link is not None and v.link.alive
-
     def _check(self) -> None:
         assert self.clock is not None
         wall = self.clock.now()
         for v in self.vehicles:
             if v.status not in (CONNECTED, TAKING_OFF, FLYING, LANDING):
                 continue
-            if not self._link_alive(v):
+            if v.link is None or not v.link.alive:
                 self._lose(v, "link lost")
                 continue
             if not v.airborne or v.status == LANDING:
